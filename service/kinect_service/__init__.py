@@ -1,0 +1,1 @@
+"""kinectd's processes: the command line now; the Zenoh service, workers and perception later."""

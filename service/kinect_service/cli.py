@@ -1,0 +1,195 @@
+"""The ``kinectd`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from collections.abc import Sequence
+
+import kinect_driver as kd
+
+from .udev import rules_text
+
+__all__ = ["main"]
+
+
+def _device_url(args: argparse.Namespace) -> str | None:
+    if getattr(args, "emulate", None):
+        return f"emu://{args.emulate}"
+    return getattr(args, "device", None)
+
+
+def _add_device_options(p: argparse.ArgumentParser) -> None:
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--device", metavar="URL", help="usb:// (first Kinect, the default), usb://SERIAL or emu://SCENE?...")
+    group.add_argument("--emulate", metavar="SCENE", help="short for --device emu://SCENE (real-time emulator)")
+
+
+def cmd_devices(args: argparse.Namespace) -> int:
+    backend = None
+    if _device_url(args):
+        from kinect_driver.emulator import Emulator
+
+        backend = Emulator.from_url(_device_url(args))
+    try:
+        devices = kd.list_devices(backend)
+    finally:
+        if backend is not None:
+            backend.close()
+    if args.json:
+        print(json.dumps([d.__dict__ for d in devices]))
+        return 0
+    if not devices:
+        print("no Kinect v1 found (is it plugged in and powered by its own adapter?)")
+        return 1
+    for d in devices:
+        where = f"bus {d.bus} address {d.address}"
+        if d.problem:
+            print(f"Kinect {d.model}  {where}  (cannot open: {d.problem})")
+        else:
+            print(f"Kinect {d.model}  serial {d.serial}  {where}")
+    return 0
+
+
+def cmd_tilt(args: argparse.Namespace) -> int:
+    with kd.open(_device_url(args)) as dev:
+        dev.set_tilt(args.degrees)
+        if args.wait:
+            deadline = time.monotonic() + args.wait
+            state = dev.get_tilt_state()
+            while state.status == "moving" and time.monotonic() < deadline:
+                time.sleep(0.1)
+                state = dev.get_tilt_state()
+            print(f"tilt {state.angle_deg:+.1f} deg ({state.status})")
+    return 0
+
+
+def cmd_led(args: argparse.Namespace) -> int:
+    with kd.open(_device_url(args)) as dev:
+        dev.set_led(args.color)
+    return 0
+
+
+class _Reader(threading.Thread):
+    """Reads one stream as fast as frames come, so the counters reflect the device, not the printer."""
+
+    def __init__(self, stream: kd.FrameStream) -> None:
+        super().__init__(name=f"read-{stream.stream}", daemon=True)
+        self.stream = stream
+        self.error: BaseException | None = None
+        self.last: kd.Frame | None = None
+
+    def run(self) -> None:
+        try:
+            for frame in self.stream.frames(timeout=5.0):
+                self.last = frame
+        except BaseException as err:
+            self.error = err
+
+
+def _line(elapsed: float, stats: list[kd.StreamStats], tilt: str) -> str:
+    parts = [f"{elapsed:6.1f} s"]
+    for s in stats:
+        parts.append(
+            f"{s.stream} {s.fps:4.1f} fps, {s.frames_delivered} frames, dropped {s.frames_dropped}, "
+            f"lost {s.packets_lost} pkts"
+        )
+    if tilt:
+        parts.append(tilt)
+    return " | ".join(parts)
+
+
+def cmd_stream(args: argparse.Namespace) -> int:
+    url = _device_url(args) or "usb://"
+    with kd.open(url) as dev:
+        print(f"streaming from Kinect {dev.model} serial {dev.serial} ({url}); Ctrl-C to stop", flush=True)
+        streams = [dev.start_depth(args.mode)]
+        if not args.no_ir:
+            streams.append(dev.start_ir())
+        readers = [_Reader(s) for s in streams]
+        for r in readers:
+            r.start()
+        start = time.monotonic()
+        try:
+            tick = 1
+            while args.duration is None or tick <= args.duration:
+                time.sleep(max(0.0, start + tick - time.monotonic()))
+                tick += 1
+                errors = [r.error for r in readers if r.error is not None]
+                if errors:
+                    raise errors[0]
+                try:
+                    t = dev.get_tilt_state()
+                    tilt = f"tilt {t.angle_deg:+.1f} deg {t.status}"
+                except kd.MotorUnavailableError:
+                    tilt = ""
+                print(_line(time.monotonic() - start, [s.stats for s in streams], tilt), flush=True)
+            if args.duration is not None:
+                time.sleep(max(0.0, start + args.duration - time.monotonic()))
+        except KeyboardInterrupt:
+            pass
+        finally:
+            for s in streams:
+                s.stop()
+        for r in readers:
+            r.join(2.0)
+        final = [s.stats for s in streams]
+        summary = ", ".join(f"{s.stream}: {s.frames_delivered} frames, {s.frames_dropped} dropped" for s in final)
+        print(f"stopped after {time.monotonic() - start:.1f} s; {summary}")
+    return 0
+
+
+def cmd_udev_rules(args: argparse.Namespace) -> int:
+    sys.stdout.write(rules_text())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="kinectd", description="Kinect v1 driver and streaming service")
+    parser.add_argument("--version", action="version", version=f"kinectd {kd.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("devices", help="list attached Kinects")
+    _add_device_options(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_devices)
+
+    p = sub.add_parser("stream", help="stream depth and IR, printing a status line per second")
+    _add_device_options(p)
+    p.add_argument("--mode", default="11bit", choices=["11bit", "mm", "10bit"], help="depth mode (default 11bit)")
+    p.add_argument("--no-ir", action="store_true", help="depth only")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.set_defaults(func=cmd_stream)
+
+    p = sub.add_parser("tilt", help="tilt the Kinect (degrees, -27..27)")
+    _add_device_options(p)
+    p.add_argument("degrees", type=float)
+    p.add_argument("--wait", type=float, default=0.0, metavar="S", help="wait up to S seconds for the motion to end")
+    p.set_defaults(func=cmd_tilt)
+
+    p = sub.add_parser("led", help="set the LED")
+    _add_device_options(p)
+    p.add_argument("color", choices=kd.LED_COLORS)
+    p.set_defaults(func=cmd_led)
+
+    p = sub.add_parser("udev-rules", help="print udev rules that let a normal user open the devices")
+    p.set_defaults(func=cmd_udev_rules)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (kd.KinectError, ValueError) as err:
+        print(f"kinectd: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
