@@ -151,6 +151,7 @@ def bench_cpu(seconds: float) -> None:
 
             for s in (depth, ir):  # warm up
                 s.read(timeout=5.0)
+            own0 = depth.stats.cpu_seconds + ir.stats.cpu_seconds
             cpu0, emu0, wall0 = time.process_time(), emu.cpu_seconds(), time.monotonic()
             threads = [threading.Thread(target=read, args=(s,)) for s in (depth, ir)]
             for th in threads:
@@ -160,9 +161,11 @@ def bench_cpu(seconds: float) -> None:
             wall = time.monotonic() - wall0
             process_cpu, emulator_cpu = time.process_time() - cpu0, emu.cpu_seconds() - emu0
             dstats, istats = depth.stats, ir.stats
-    driver = (process_cpu - emulator_cpu) / wall * 100
-    emit("cpu", "driver_cpu_percent_of_one_core", driver, unit="%", seconds=round(wall, 2),
+            own = dstats.cpu_seconds + istats.cpu_seconds - own0
+    emit("cpu", "driver_cpu_percent_of_one_core", own / wall * 100, unit="%", seconds=round(wall, 2),
+         how="thread CPU inside the driver's transfer callbacks and read()",
          depth_fps=round(counts["depth"] / wall, 2), ir_fps=round(counts["ir"] / wall, 2),
+         process_minus_emulator_thread_percent=round((process_cpu - emulator_cpu) / wall * 100, 1),
          emulator_cpu_percent=round(emulator_cpu / wall * 100, 1),
          depth_dropped=dstats.frames_dropped, ir_dropped=istats.frames_dropped,
          packets_lost=dstats.packets_lost + istats.packets_lost, work="assemble + unpack 11-bit depth and 10-bit IR")

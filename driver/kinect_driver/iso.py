@@ -194,6 +194,7 @@ class IsoStats:
     transfers_completed: int = 0
     transfer_errors: int = 0  # completed with a status other than COMPLETED, then resubmitted
     resubmit_failures: int = 0
+    callback_cpu_s: float = 0.0  # thread CPU spent in this stream's completion callbacks
 
 
 class _Slot:
@@ -325,6 +326,7 @@ class IsoStream:
 
     # --- the callback, on the event thread ---------------------------------------------------------
     def _complete(self, address: int) -> None:
+        started = time.thread_time()
         try:
             self._handle_completion(address)
         except BaseException as err:
@@ -334,6 +336,8 @@ class IsoStream:
                     slot.in_flight = False
                 self._returned.notify_all()
             self._end(err)
+        finally:
+            self.stats.callback_cpu_s += time.thread_time() - started
 
     def _handle_completion(self, address: int) -> None:
         slot = self._slots[address]

@@ -54,6 +54,10 @@ class PacketBatch:
 
 _KIND_OK = np.zeros(16, dtype=bool)
 _KIND_OK[[KIND_SOF, KIND_MOF, KIND_EOF]] = True
+#: the 12-byte header as a record: one strided view over the transfer reads every packet's fields
+_HEADER = np.dtype([("magic", "<u2"), ("pad", "u1"), ("flag", "u1"), ("unknown", "u1"), ("seq", "u1"),
+                    ("length", ">u2"), ("timestamp", "<u4")])
+_MAGIC = 0x4252  # "RB" read little-endian
 
 
 def parse_packets(
@@ -64,19 +68,20 @@ def parse_packets(
     ``slots`` is the transfer buffer as ``(n_packets, slot_size)`` uint8 (packet *i* starts at row *i*),
     ``lengths``/``statuses`` the per-packet ``actual_length``/``status``. ``stats`` is updated in place.
     """
+    n, slot_size = slots.shape
+    header = np.ndarray((n,), dtype=_HEADER, buffer=slots, strides=(slots.strides[0],))
+    flag = header["flag"]
     lengths = lengths.astype(np.int64, copy=False)
-    header = slots[:, :PACKET_HEADER_SIZE]
-    flag = header[:, 3]
     present = lengths > 0
-    usable = present & (statuses == 0) & (lengths <= slots.shape[1])
+    usable = present & (statuses == 0) & (lengths <= slot_size)
     sized = usable & (lengths >= PACKET_HEADER_SIZE)
-    magic = sized & (header[:, 0] == 0x52) & (header[:, 1] == 0x42)
+    magic = sized & (header["magic"] == _MAGIC)
     ours = magic & ((flag & 0xF0) == flag_base)
     good = ours & _KIND_OK[flag & 0x0F]
     n_present = int(np.count_nonzero(present))
     n_good = int(np.count_nonzero(good))
     stats.packets += n_present
-    stats.idle += lengths.size - n_present
+    stats.idle += n - n_present
     if n_good != n_present:  # something other than this stream's packets: say what
         n_usable, n_sized = int(np.count_nonzero(usable)), int(np.count_nonzero(sized))
         n_magic, n_ours = int(np.count_nonzero(magic)), int(np.count_nonzero(ours))
@@ -85,14 +90,19 @@ def parse_packets(
         stats.invalid_magic += n_sized - n_magic
         stats.foreign += n_magic - n_ours
         stats.bad_flag += n_ours - n_good
-    rows = np.flatnonzero(good)
-    h = header[rows]
-    arrived = lengths[rows]
+    if n_good == n:
+        rows, h, arrived = _ALL_ROWS[:n] if n <= _ALL_ROWS.size else np.arange(n), header, lengths
+    else:
+        rows = np.flatnonzero(good)
+        h, arrived = header[rows], lengths[rows]
     return PacketBatch(
         rows=rows,
-        kind=h[:, 3] & 0x0F,
-        seq=h[:, 5].astype(np.int16),
-        timestamp=np.ascontiguousarray(h[:, 8:12]).view("<u4").reshape(-1),
+        kind=h["flag"] & 0x0F,
+        seq=h["seq"].astype(np.int16),
+        timestamp=h["timestamp"],
         payload_len=arrived - PACKET_HEADER_SIZE,
-        length_ok=((h[:, 6].astype(np.int64) << 8) | h[:, 7]) == arrived,
+        length_ok=h["length"] == arrived,
     )
+
+
+_ALL_ROWS = np.arange(256)

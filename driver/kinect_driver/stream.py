@@ -67,6 +67,7 @@ class StreamStats:
     invalid_magic: int
     assembler: dict[str, int]
     packets: dict[str, int]
+    cpu_seconds: float  # the driver's own CPU for this stream: transfer callbacks plus unpacking in read()
 
 
 @dataclass
@@ -158,6 +159,7 @@ class FrameStream:
         self._delivered = 0
         self._dropped = 0
         self._marked = 0
+        self._read_cpu = 0.0
         self._stopped = False
         self._lock = threading.Lock()
         self._iso = IsoStream(backend, handle, mode.endpoint, packet_size, self._consume, self._queue.end)
@@ -217,7 +219,9 @@ class FrameStream:
         :class:`DeviceGoneError` after an unplug, :class:`StreamClosedError` once stopped."""
         packed = self._queue.get(timeout)
         frame = packed.assembled
+        started = time.thread_time()
         data = self._unpack(frame)
+        self._read_cpu += time.thread_time() - started
         if not frame.complete:
             self._marked += 1
         self._delivered += 1
@@ -282,6 +286,7 @@ class FrameStream:
             invalid_magic=self._packet_stats.invalid_magic,
             assembler=assembler.as_dict(),
             packets=self._packet_stats.as_dict(),
+            cpu_seconds=self._iso.stats.callback_cpu_s + self._read_cpu,
         )
 
     @property
