@@ -23,8 +23,9 @@ import threading
 import time
 from pathlib import Path
 
-import kinect_driver as kd
 import numpy as np
+
+import kinect_driver as kd
 from kinect_driver.assembler import FrameAssembler
 from kinect_driver.emulator import Emulator
 from kinect_driver.packets import PacketStats, parse_packets

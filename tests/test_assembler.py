@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+
 from kinect_driver.assembler import FrameAssembler
 from kinect_driver.packets import PacketStats, parse_packets
 from kinect_driver.protocol import DEPTH_10BIT, DEPTH_11BIT, IR_10BIT, StreamMode
@@ -283,3 +284,50 @@ def test_garbage_never_raises_and_never_completes_a_frame(chunks, mode):
     packets = [Packet(c, -1) if c else None for c in chunks]
     out, _, _ = run(mode, packets)
     assert not any(f.complete for f in out)
+
+
+def run_transfers(mode: StreamMode, packets: list[Packet | None]):
+    """The stream's own path: whole transfers through feed_transfer (with its fast path)."""
+    assembler, stats, out = FrameAssembler(mode), PacketStats(), []
+    for slots, lengths, statuses in wirekit.transfers(packets):
+        out.extend(assembler.feed_transfer(slots, lengths, statuses, stats))
+    return out, assembler, stats
+
+
+@settings(max_examples=int(__import__("os").environ.get("FUZZ_EXAMPLES", 200)), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(fault_cases)
+def test_the_transfer_fast_path_gives_exactly_what_the_packet_path_gives(case):
+    name, count, seed, seq0, idle, events = case
+    mode = {m.name: m for m in MODES}[name]
+    frames = random_frames(mode, count, seed)
+    packets, _ = apply_faults(wirekit.stream(frames, mode.flag_base, mode.payload_size, seq0=seq0, idle=idle), events)
+    slow, slow_asm, slow_stats = run(mode, packets)
+    fast, fast_asm, fast_stats = run_transfers(mode, packets)
+    assert [(f.timestamp, f.seq, f.complete, f.lost_packets) for f in fast] == \
+        [(f.timestamp, f.seq, f.complete, f.lost_packets) for f in slow]
+    for a, b in zip(fast, slow):
+        assert np.array_equal(a.missing, b.missing)
+        rows = mode.payload_size
+        intact = np.repeat(~a.missing, rows)[: mode.frame_bytes]  # missing packets' bytes are undefined
+        assert np.array_equal(a.data[intact], b.data[intact])
+    assert fast_asm.stats == slow_asm.stats and fast_stats == slow_stats
+
+
+def test_the_fast_path_is_taken_for_clean_middle_of_frame_transfers():
+    mode = DEPTH_11BIT
+    frames, packets = make(mode, 2)
+    asm, stats = FrameAssembler(mode), PacketStats()
+    taken = 0
+    original = asm.feed
+
+    def counting_feed(*args):
+        nonlocal taken
+        taken += 1
+        return original(*args)
+
+    asm.feed = counting_feed
+    transfers = list(wirekit.transfers(packets))
+    out = [f for t in transfers for f in asm.feed_transfer(*t, stats)]
+    assert [f.data.tobytes() for f in out] == frames
+    assert taken <= len(transfers) // 4  # only transfers at frame boundaries take the packet path

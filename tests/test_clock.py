@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from kinect_driver.clock import HostClockMapper, TimestampUnwrapper
 
 

@@ -7,6 +7,7 @@ import struct
 
 import numpy as np
 import pytest
+
 from kinect_driver.depth import (
     DEFAULT_CALIBRATION,
     Calibration,

@@ -6,9 +6,10 @@ import math
 import threading
 import time
 
-import kinect_driver as kd
 import numpy as np
 import pytest
+
+import kinect_driver as kd
 from kinect_driver.emulator import Emulator, Faults
 from kinect_driver.protocol import Register
 

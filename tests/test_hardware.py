@@ -9,9 +9,10 @@ import math
 import threading
 import time
 
-import kinect_driver as kd
 import numpy as np
 import pytest
+
+import kinect_driver as kd
 
 pytestmark = pytest.mark.hardware
 

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from kinect_driver.iso import (
     IsoPacketDescriptor,
     Transfer,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from kinect_driver.errors import ProtocolError
 from kinect_driver.protocol import Opcode, Register, build_command, parse_reply, words
 
@@ -39,3 +40,19 @@ def test_odd_or_oversized_payloads_are_refused():
 
 def test_tags_wrap_at_16_bits():
     assert build_command(Opcode.GET_PARAM, 0x1_0005, words(1))[6:8] == b"\x05\x00"
+
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@given(st.binary(max_size=600), st.integers(0, 0xFFFF), st.sampled_from(list(Opcode)))
+def test_any_bytes_either_parse_as_this_commands_reply_or_raise_protocol_error(data, tag, opcode):
+    try:
+        payload = parse_reply(data, opcode, tag)
+    except ProtocolError:
+        return
+    assert data[:2] == b"RB"
+    assert int.from_bytes(data[4:6], "little") == opcode and int.from_bytes(data[6:8], "little") == tag
+    assert payload == data[8:] and len(payload) == 2 * int.from_bytes(data[2:4], "little")
+    assert payload[:2] in (b"", b"\x00", b"\x00\x00")

@@ -7,9 +7,10 @@ import threading
 import time
 import zlib
 
-import kinect_driver as kd
 import numpy as np
 import pytest
+
+import kinect_driver as kd
 from kinect_driver.emulator import Emulator, Faults
 
 FAULTS = dict(loss=0.001, duplicate=0.001, reorder=0.001, corrupt=0.001, truncate=0.001)
@@ -173,3 +174,21 @@ def test_one_stream_of_each_kind_at_a_time():
             dev.start_depth("12bit")
         with pytest.raises(ValueError, match="incomplete"):
             dev.start_ir(incomplete="keep")
+
+
+def _idle_packets(faults: Faults, frames: int) -> tuple[int, list[int], kd.StreamStats]:
+    with Emulator(scene="pattern", seed=6, pace="unpaced", faults=faults) as emu, kd.open(backend=emu) as dev:
+        with dev.start_depth(queue_size=frames) as depth:
+            seqs = [depth.read(timeout=2.0).seq for _ in range(frames)]
+            stats = depth.stats
+        assert not any(h.faulted for h in emu.history("depth")[:frames])
+    return stats.packets["idle"], seqs, stats
+
+
+def test_a_stalling_camera_sends_nothing_for_a_while_and_loses_no_frame():
+    # unpaced, a stall is its microframes of zero-length packets (realtime: the same, on the wall clock)
+    idle, seqs, stats = _idle_packets(Faults(stall_ms=150, seed=3), 450)
+    baseline, _, _ = _idle_packets(Faults(), 450)
+    assert seqs == list(range(450))
+    assert stats.frames_dropped == 0 and stats.packets_lost == 0
+    assert idle - baseline >= 1200  # at least one 150 ms stall: 1200 microframes

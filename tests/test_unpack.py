@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from kinect_driver.unpack import _unpack, unpack10, unpack11
 
 from . import wirekit

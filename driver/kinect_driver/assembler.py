@@ -26,10 +26,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .packets import PacketBatch
+from .packets import PacketBatch, PacketStats, parse_packets
 from .protocol import KIND_EOF, KIND_MOF, KIND_SOF, PACKET_HEADER_SIZE, TICKS_PER_FRAME, StreamMode
 
 __all__ = ["AssembledFrame", "AssemblerStats", "FrameAssembler"]
+
+_IGNORE_UNKNOWN_BYTE = np.uint64(~(0xFF << 32) & 0xFFFFFFFFFFFFFFFF)  # header byte 4: meaning unknown
 
 
 @dataclass
@@ -95,7 +97,12 @@ class FrameAssembler:
         self._kind_at = np.full(self._n, KIND_MOF, dtype=np.uint8)
         self._kind_at[0] = KIND_SOF
         self._kind_at[-1] = KIND_EOF
-        self._steps = np.arange(self._n, dtype=np.int16)
+        self._steps = np.arange(max(self._n, 256), dtype=np.int16)
+        # header bytes 0-7 of a full middle-of-frame packet with sequence number s, read as one
+        # little-endian u64: "RB", pad 0, flag, (unknown byte, masked), s, big-endian length
+        self._full_packet = PACKET_HEADER_SIZE + mode.payload_size
+        base = 0x4252 | (mode.flag_base | KIND_MOF) << 24 | (self._full_packet >> 8) << 48 | (self._full_packet & 0xFF) << 56
+        self._mof_words = np.array([base | seq << 40 for seq in range(256)], dtype=np.uint64)
         self.reset()
 
     def reset(self) -> None:
@@ -112,6 +119,35 @@ class FrameAssembler:
         self._last_finished_ts: int | None = None
 
     # --- feeding -----------------------------------------------------------------------------------
+    def feed_transfer(
+        self, slots: np.ndarray, lengths: np.ndarray, statuses: np.ndarray, stats: PacketStats
+    ) -> list[AssembledFrame]:
+        """Consume one iso transfer as it came off the bus: ``parse_packets`` then :meth:`feed`.
+
+        Most transfers hold nothing but full middle-of-frame packets in sequence; those are checked
+        with one comparison of their first 8 header bytes against what the sequence predicts and
+        placed with one copy, the same result in a fraction of the operations.
+        """
+        n = lengths.size
+        if self._synced and self._pos > 0 and self._pos + n < self._n and self._frame is not None:
+            words = np.ndarray((n,), dtype="<u8", buffer=slots, strides=(slots.strides[0],))
+            expected = self._mof_words[(self._expected + self._steps[:n]) & 0xFF]
+            if (
+                ((words & _IGNORE_UNKNOWN_BYTE) == expected).all()
+                and (lengths == self._full_packet).all()
+                and not statuses.any()
+            ):
+                f, p0 = self._frame, self._pos
+                f.rows[p0 : p0 + n] = slots[:, PACKET_HEADER_SIZE : PACKET_HEADER_SIZE + self._payload]
+                f.got[p0 : p0 + n] = True
+                f.good[p0 : p0 + n] = True
+                f.ts[p0 : p0 + n] = np.ndarray((n,), dtype="<u4", buffer=slots, offset=8, strides=(slots.strides[0],))
+                self._pos += n
+                self._expected = (self._expected + n) & 0xFF
+                stats.packets += n
+                return []
+        return self.feed(parse_packets(slots, lengths, statuses, self.mode.flag_base, stats), slots)
+
     def feed(self, batch: PacketBatch, slots: np.ndarray) -> list[AssembledFrame]:
         """Consume one transfer's packets (``slots`` is the transfer as ``(n, slot_size)`` uint8)."""
         if slots.shape[1] < PACKET_HEADER_SIZE + self._payload:

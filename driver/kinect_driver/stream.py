@@ -23,7 +23,7 @@ from .clock import HostClockMapper, TimestampUnwrapper
 from .depth import Calibration
 from .errors import KinectTimeoutError, StreamClosedError
 from .iso import IsoStream
-from .packets import PacketStats, parse_packets
+from .packets import PacketStats
 from .protocol import StreamMode
 from .unpack import unpack10, unpack11
 
@@ -200,10 +200,7 @@ class FrameStream:
 
     # --- the event thread's side -------------------------------------------------------------------
     def _consume(self, slots: np.ndarray, lengths: np.ndarray, statuses: np.ndarray, host_ns: int) -> None:
-        batch = parse_packets(slots, lengths, statuses, self.mode.flag_base, self._packet_stats)
-        if not len(batch):
-            return
-        for frame in self._assembler.feed(batch, slots):
+        for frame in self._assembler.feed_transfer(slots, lengths, statuses, self._packet_stats):
             if not frame.complete and self.incomplete == "drop":
                 self._dropped += 1
                 continue

@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import kinect_driver as kd
 
@@ -102,6 +103,29 @@ def _line(elapsed: float, stats: list[kd.StreamStats], tilt: str) -> str:
     return " | ".join(parts)
 
 
+def _save_snapshots(folder: Path, frames: dict[str, kd.Frame]) -> None:
+    """The latest frames as PNG: depth colour-mapped near (warm) to far (cool), holes black; IR scaled."""
+    import cv2
+    import numpy as np
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, frame in frames.items():
+        data = frame.data
+        if frame.stream == "depth":
+            valid = (data > 0) & (data < (1023 if frame.mode == "10bit" else 2047)) if frame.mode != "mm" else data > 0
+            if valid.any():
+                lo, hi = np.percentile(data[valid], (1, 99))
+                scaled = np.clip((data.astype(np.float32) - lo) / max(hi - lo, 1.0) * 255, 0, 255).astype(np.uint8)
+            else:
+                scaled = np.zeros(data.shape, np.uint8)
+            image = cv2.applyColorMap(255 - scaled, cv2.COLORMAP_TURBO)
+            image[~valid] = 0
+        else:
+            top = max(float(np.percentile(data, 99.5)), 1.0)
+            image = np.clip(data.astype(np.float32) * (255.0 / top), 0, 255).astype(np.uint8)
+        cv2.imwrite(str(folder / f"{name}.png"), image)
+
+
 def cmd_stream(args: argparse.Namespace) -> int:
     url = _device_url(args) or "usb://"
     with kd.open(url) as dev:
@@ -127,6 +151,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
                 except kd.MotorUnavailableError:
                     tilt = ""
                 print(_line(time.monotonic() - start, [s.stats for s in streams], tilt), flush=True)
+                if args.snapshot:
+                    _save_snapshots(args.snapshot, {r.stream.stream: r.last for r in readers if r.last})
             if args.duration is not None:
                 time.sleep(max(0.0, start + args.duration - time.monotonic()))
         except KeyboardInterrupt:
@@ -162,6 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", default="11bit", choices=["11bit", "mm", "10bit"], help="depth mode (default 11bit)")
     p.add_argument("--no-ir", action="store_true", help="depth only")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--snapshot", type=Path, metavar="DIR", help="save the latest depth.png and ir.png every second")
     p.set_defaults(func=cmd_stream)
 
     p = sub.add_parser("tilt", help="tilt the Kinect (degrees, -27..27)")

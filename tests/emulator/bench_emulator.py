@@ -21,6 +21,7 @@ import usb.util
 
 sys.path.insert(0, str(Path(__file__).parent))
 from isoharness import IsoClient
+
 from kinect_driver.emulator import Emulator
 
 

@@ -8,6 +8,7 @@ import pytest
 import usb.core
 import usb.util
 from conftest import PID_MOTOR, find_camera
+
 from kinect_driver.emulator import Emulator
 
 

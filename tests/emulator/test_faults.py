@@ -7,6 +7,7 @@ import itertools
 import pytest
 from conftest import DEPTH_EP, open_camera, start_depth
 from isoharness import IsoClient
+
 from kinect_driver.emulator import T0, Faults
 from kinect_driver.emulator.packing import pack11
 

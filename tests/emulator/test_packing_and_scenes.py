@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from isoharness import unpack
+
 from kinect_driver.emulator import BUILTIN_SCENES, Emulator, frame_for
 from kinect_driver.emulator.depthmodel import MAX_MM, MIN_MM, Calibration, DepthModel
 from kinect_driver.emulator.packing import pack10, pack11

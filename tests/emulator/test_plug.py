@@ -10,6 +10,7 @@ import usb.core
 import usb.util
 from conftest import DEPTH_EP, PID_CAMERA, cmd, find_camera, open_camera, start_depth
 from isoharness import IsoClient
+
 from kinect_driver.emulator import T0, Faults
 
 

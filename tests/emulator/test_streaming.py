@@ -11,6 +11,7 @@ import pytest
 import usb.util
 from conftest import DEPTH_EP, VIDEO_EP, Tags, frames_of, open_camera, start_depth, start_ir, write_reg
 from isoharness import IsoClient, LibusbTransfer, Timeval, descriptors, header, unpack
+
 from kinect_driver.emulator import T0
 
 DEPTH11 = dict(packets=242, payload=1748, last=1132, flag=0x70, bits=11, shape=(480, 640))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from kinect_driver.emulator import Emulator, Faults, parse_url
 
 REAL = Path("/work/shared/data/real/7scenes_redkitchen_tsdf_fusion")
