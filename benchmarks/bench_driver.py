@@ -7,6 +7,7 @@ assembler: packets per second through parse_packets + FrameAssembler on in-memor
 stack: frames per second through pyusb + the async iso engine + assembler + unpack, emulator unpaced.
 cpu: the driver's own CPU at 30 fps depth + IR, emulator paced in real time; the emulator's own thread
      CPU (Emulator.cpu_seconds) is subtracted from the process's.
+realtime: frames dropped and packets lost over runs of depth + IR paced in real time.
 unplug: how long after an unplug the reader gets DeviceGoneError.
 """
 
@@ -100,15 +101,20 @@ def _transfers(frames: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
 
 def bench_assembler(frames: int) -> None:
     transfers = _transfers(frames)
-    asm, stats = FrameAssembler(DEPTH_11BIT), PacketStats()
-    t = time.perf_counter()
-    done = 0
-    for slots, lengths, statuses in transfers:
-        done += len(asm.feed(parse_packets(slots, lengths, statuses, 0x70, stats), slots))
-    elapsed = time.perf_counter() - t
-    emit("assembler", "packets_per_s", stats.packets / elapsed, unit="packets/s", frames=done,
-         needed=7260 + 6150)
-    emit("assembler", "us_per_transfer", elapsed / len(transfers) * 1e6, unit="us", packets_per_transfer=16)
+    for path in ("feed_transfer", "parse_packets+feed"):
+        asm, stats = FrameAssembler(DEPTH_11BIT), PacketStats()
+        t = time.perf_counter()
+        done = 0
+        for slots, lengths, statuses in transfers:
+            if path == "feed_transfer":  # what the driver runs: with the fast path for clean transfers
+                done += len(asm.feed_transfer(slots, lengths, statuses, stats))
+            else:
+                done += len(asm.feed(parse_packets(slots, lengths, statuses, 0x70, stats), slots))
+        elapsed = time.perf_counter() - t
+        emit("assembler", "packets_per_s", stats.packets / elapsed, unit="packets/s", path=path, frames=done,
+             needed=7260 + 6150)
+        emit("assembler", "us_per_transfer", elapsed / len(transfers) * 1e6, unit="us", path=path,
+             packets_per_transfer=16)
 
 
 def _read_n(stream: kd.FrameStream, n: int, out: list) -> None:
@@ -139,9 +145,10 @@ def bench_stack(frames: int) -> None:
         emit("stack", "depth_plus_ir_frames_per_s_unpaced", 2 * frames / elapsed, unit="fps", frames=2 * frames)
 
 
-def bench_cpu(seconds: float) -> None:
+def bench_cpu(seconds: float, transfers: int | None = None, packets: int | None = None) -> None:
     with Emulator(scene="pattern", seed=1, pace="realtime") as emu, kd.open(backend=emu) as dev:
-        with dev.start_depth("11bit") as depth, dev.start_ir() as ir:
+        options = {"transfers": transfers, "packets_per_transfer": packets}
+        with dev.start_depth("11bit", **options) as depth, dev.start_ir(**options) as ir:
             counts = {"depth": 0, "ir": 0}
 
             def read(stream: kd.FrameStream) -> None:
@@ -169,7 +176,35 @@ def bench_cpu(seconds: float) -> None:
          process_minus_emulator_thread_percent=round((process_cpu - emulator_cpu) / wall * 100, 1),
          emulator_cpu_percent=round(emulator_cpu / wall * 100, 1),
          depth_dropped=dstats.frames_dropped, ir_dropped=istats.frames_dropped,
-         packets_lost=dstats.packets_lost + istats.packets_lost, work="assemble + unpack 11-bit depth and 10-bit IR")
+         packets_lost=dstats.packets_lost + istats.packets_lost, work="assemble + unpack 11-bit depth and 10-bit IR",
+         in_flight=f"{depth._iso.transfers} x {depth._iso.packets}")
+
+
+def bench_realtime(runs: int, seconds: float, transfers: int | None = None, packets: int | None = None) -> None:
+    dropped = lost = frames = 0
+    for run in range(runs):
+        with Emulator(scene="pattern", seed=run, pace="realtime") as emu, kd.open(backend=emu) as dev:
+            options = {"transfers": transfers, "packets_per_transfer": packets}
+            with dev.start_depth(**options) as depth, dev.start_ir(**options) as ir:
+                in_flight = f"{depth._iso.transfers} x {depth._iso.packets}"
+
+                def read(stream: kd.FrameStream, end: float) -> None:
+                    while time.monotonic() < end:
+                        stream.read(timeout=2.0)
+
+                end = time.monotonic() + seconds
+                threads = [threading.Thread(target=read, args=(s, end)) for s in (depth, ir)]
+                for th in threads:
+                    th.start()
+                for th in threads:
+                    th.join()
+                for s in (depth, ir):
+                    st = s.stats
+                    dropped += st.frames_dropped + st.frames_overwritten
+                    lost += st.packets_lost
+                    frames += st.frames_delivered
+    emit("realtime", "frames_dropped", dropped, unit="frames", runs=runs, seconds_each=seconds, frames=frames,
+         packets_lost=lost, streams="depth 11-bit + IR at 30 fps", in_flight=in_flight)
 
 
 def bench_unplug(trials: int) -> None:
@@ -198,6 +233,7 @@ def main() -> None:
     bench_assembler(20 if q else 120)
     bench_stack(60 if q else 300)
     bench_cpu(3.0 if q else 10.0)
+    bench_realtime(1 if q else 3, 3.0 if q else 10.0)
     bench_unplug(2 if q else 5)
 
 

@@ -109,7 +109,7 @@ def test_without_any_libusb_the_error_names_the_debian_package():
 
 
 def test_transfer_counts_follow_libfreenect_per_os():
-    assert default_transfer_counts("linux") == (16, 16)
+    assert default_transfer_counts("linux") == (16, 32)  # libfreenect: 16 x 16; see the docstring
     assert default_transfer_counts("win32") == (8, 32)
     assert default_transfer_counts("darwin") == (4, 128)
     for n, k in (default_transfer_counts(p) for p in ("linux", "win32", "darwin")):

@@ -264,17 +264,45 @@ class KinectDevice:
         """Zero-plane and registration parameters and intrinsics, JSON-serialisable."""
         return self.depth_calibration.to_dict()
 
-    def start_depth(self, mode: str = "11bit", *, incomplete: str = "drop", queue_size: int = 4) -> FrameStream:
-        """Start depth: ``"11bit"`` raw disparity, ``"mm"`` millimetres, ``"10bit"`` (experimental)."""
+    def start_depth(
+        self,
+        mode: str = "11bit",
+        *,
+        incomplete: str = "drop",
+        queue_size: int = 4,
+        transfers: int | None = None,
+        packets_per_transfer: int | None = None,
+    ) -> FrameStream:
+        """Start depth: ``"11bit"`` raw disparity, ``"mm"`` millimetres, ``"10bit"`` (experimental).
+
+        ``incomplete``: ``"drop"`` (default) or ``"mark"``. ``queue_size``: frames waiting for ``read()``
+        before the oldest is dropped. ``transfers`` × ``packets_per_transfer``: isochronous packets kept
+        in flight (default per OS, :func:`kinect_driver.iso.default_transfer_counts`).
+        """
         if mode not in DEPTH_MODES:
             raise ValueError(f"unknown depth mode {mode!r}; choose one of {', '.join(DEPTH_MODES)}")
-        return self._start(DEPTH_MODES[mode], mode, incomplete, queue_size)
+        return self._start(DEPTH_MODES[mode], mode, incomplete, queue_size, transfers, packets_per_transfer)
 
-    def start_ir(self, *, incomplete: str = "drop", queue_size: int = 4) -> FrameStream:
-        """Start 10-bit IR, 640x488."""
-        return self._start(IR_10BIT, "10bit", incomplete, queue_size)
+    def start_ir(
+        self,
+        *,
+        incomplete: str = "drop",
+        queue_size: int = 4,
+        transfers: int | None = None,
+        packets_per_transfer: int | None = None,
+    ) -> FrameStream:
+        """Start 10-bit IR, 640x488. Options as :meth:`start_depth`."""
+        return self._start(IR_10BIT, "10bit", incomplete, queue_size, transfers, packets_per_transfer)
 
-    def _start(self, mode: StreamMode, output: str, incomplete: str, queue_size: int) -> FrameStream:
+    def _start(
+        self,
+        mode: StreamMode,
+        output: str,
+        incomplete: str,
+        queue_size: int,
+        transfers: int | None,
+        packets: int | None,
+    ) -> FrameStream:
         with self._lock:
             if self._closed or self.camera is None or self._camera_usb is None:
                 raise KinectError("the device is closed")
@@ -293,6 +321,8 @@ class KinectDevice:
                 on_stopped=self._stream_stopped,
                 incomplete=incomplete,
                 queue_size=queue_size,
+                transfers=transfers,
+                packets_per_transfer=packets,
             )
             self._streams[mode.stream] = stream
         try:

@@ -140,6 +140,8 @@ class FrameStream:
         incomplete: str = "drop",
         queue_size: int = 4,
         iterate_timeout: float = 5.0,
+        transfers: int | None = None,
+        packets_per_transfer: int | None = None,
     ) -> None:
         if incomplete not in ("drop", "mark"):
             raise ValueError(f'incomplete must be "drop" or "mark", got {incomplete!r}')
@@ -162,7 +164,8 @@ class FrameStream:
         self._read_cpu = 0.0
         self._stopped = False
         self._lock = threading.Lock()
-        self._iso = IsoStream(backend, handle, mode.endpoint, packet_size, self._consume, self._queue.end)
+        self._iso = IsoStream(backend, handle, mode.endpoint, packet_size, self._consume, self._queue.end,
+                              transfers=transfers, packets=packets_per_transfer)
 
     # --- lifecycle ---------------------------------------------------------------------------------
     def start(self) -> FrameStream:
