@@ -241,3 +241,18 @@ def test_urls_open_owned_emulators_and_bad_urls_are_refused():
         kd.open("tcp://robot")
     with pytest.raises(ValueError):
         kd.open("emu://pattern?colour=blue")
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_frames_cut_by_an_unplug_are_faulted_and_every_clean_one_was_delivered(seed):
+    with Emulator(pace="unpaced", seed=seed) as emu, kd.open(backend=emu) as dev:
+        delivered = set()
+        with dev.start_depth(queue_size=1000) as depth:
+            threading.Timer(0.2 + 0.05 * seed, emu.unplug).start()
+            with pytest.raises(kd.DeviceGoneError):
+                while True:
+                    delivered.add(depth.read(timeout=5.0).timestamp)
+        history = emu.history("depth")
+        assert len(history) > 5
+        assert {h.timestamp for h in history if not h.faulted} <= delivered
+        assert history[-1].faulted or history[-1].timestamp in delivered

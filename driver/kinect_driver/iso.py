@@ -264,7 +264,9 @@ class IsoStream:
         self._lock = threading.Lock()
         self._returned = threading.Condition(self._lock)
         self._stopping = False
-        self._ended = False
+        self._end_reason: BaseException | None = None  # why the stream cannot go on
+        self._broken = False  # the consumer raised: deliver nothing more
+        self._ended = False  # readers were told
         self._loop: _EventLoop | None = None
         self.stats = IsoStats()
         self.error: BaseException | None = None
@@ -348,7 +350,7 @@ class IsoStream:
                 if slot is not None:
                     slot.in_flight = False
                 self._returned.notify_all()
-            self._end(err)
+            self._end(err, at_once=True)  # the consumer is broken: nothing more can be delivered
         finally:
             self.stats.callback_cpu_s += time.thread_time() - started
 
@@ -357,7 +359,8 @@ class IsoStream:
         status = slot.transfer.status
         if status == TRANSFER_COMPLETED:
             self.stats.transfers_completed += 1
-            if not self._stopping and not self._ended:
+            # also after an unplug was seen: transfers the device completed before it carry real data
+            if not self._stopping and not self._broken:
                 host_ns = time.time_ns()
                 self._consumer(slot.slots, slot.desc[:, 1].copy(), slot.desc[:, 2].copy(), host_ns)
         elif status in (TRANSFER_NO_DEVICE, TRANSFER_CANCELLED):
@@ -368,33 +371,47 @@ class IsoStream:
             if status == TRANSFER_NO_DEVICE or not stopping:
                 # an unrequested CANCELLED is how macOS reports an unplug (libfreenect's comment)
                 self._end(DeviceGoneError(f"the Kinect is gone: endpoint {self.endpoint:#04x} reported no device"))
+            else:
+                self._end_if_drained()
             return
         else:
             self.stats.transfer_errors += 1  # libfreenect: resubmit; macOS produces random errors
         with self._lock:
-            if self._stopping or self._ended:
+            if self._stopping or self._end_reason is not None:
                 slot.in_flight = False
                 self._returned.notify_all()
-                return
-            rc = self._lib.libusb_submit_transfer(address)
-            if rc != 0:
-                slot.in_flight = False
-                self.stats.resubmit_failures += 1
-                self._returned.notify_all()
-                all_down = not any(s.in_flight for s in self._slots.values())
+                rc = None
             else:
-                all_down = False
-        if rc == ERROR_NO_DEVICE:
+                rc = self._lib.libusb_submit_transfer(address)
+                if rc != 0:
+                    slot.in_flight = False
+                    self.stats.resubmit_failures += 1
+                    self._returned.notify_all()
+        if rc is None:
+            self._end_if_drained()
+        elif rc == ERROR_NO_DEVICE:
             self._end(DeviceGoneError(f"the Kinect is gone: resubmitting on endpoint {self.endpoint:#04x} failed"))
-        elif all_down:
+        elif rc != 0 and not self.in_flight:
             self._end(TransferError(f"every transfer on endpoint {self.endpoint:#04x} failed to resubmit", code=rc))
 
-    def _end(self, error: BaseException) -> None:
+    def _end(self, error: BaseException, *, at_once: bool = False) -> None:
+        """The stream cannot go on. Readers hear of it once every transfer is back, so the data of
+        transfers the device completed before an unplug is still delivered first."""
         with self._lock:
-            if self._ended:
+            if self._end_reason is None:
+                self._end_reason = error
+            if at_once:
+                self._broken = True
+        self._end_if_drained(force=at_once)
+
+    def _end_if_drained(self, force: bool = False) -> None:
+        with self._lock:
+            if self._end_reason is None or self._ended:
+                return
+            if not force and any(s.in_flight for s in self._slots.values()):
                 return
             self._ended = True
-            self.error = error
+            self.error = error = self._end_reason
         self._on_end(error)
 
 

@@ -69,6 +69,7 @@ class Transfer:
         "desc",
         "earliest_mf",
         "endpoint",
+        "frames",
         "handle",
         "length",
         "lengths",
@@ -91,6 +92,7 @@ class Transfer:
         self.desc = np.frombuffer(self.memory, dtype=np.uint32, count=3 * iso_packets,
                                   offset=_DESC_OFFSET).reshape(iso_packets, 3)
         self.state = IDLE
+        self.frames: list = []  # history records of the frames whose packets this transfer carries
         self.cancel_status: int | None = None
         self.earliest_mf = 0
         self.credit = 0

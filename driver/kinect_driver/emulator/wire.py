@@ -220,6 +220,7 @@ class Wire:
                 return LIBUSB_ERROR_BUSY
             t.state = QUEUED
             t.cancel_status = None
+            t.frames = []
             # A transfer resubmitted after its completion is credited with how late the wire
             # thread delivered that completion: only the consumer's own lateness loses packets,
             # not the emulator's (its thread competes for the GIL and may wake late).
@@ -260,8 +261,8 @@ class Wire:
                     done.append((t, status))
                 if ep.filling is not None and ep.filling.handle is handle and ep.filling.cancel_status is None:
                     ep.filling.cancel_status = status
-        if done:
-            self.ctx.complete(done)
+            if done:
+                self.ctx.complete(done)
 
     def start_stream(self, endpoint: int, mode: str) -> None:
         """A stream-on register write: the run starts at the current microframe."""
@@ -288,10 +289,12 @@ class Wire:
                     done.append((t, TRANSFER_NO_DEVICE))
                 ep.queue.clear()
                 ep.events.append(("reset", None, None))
+            # Completions are queued under the wire's lock, so their order is the wire's order: a
+            # transfer that completed before the unplug is delivered before these.
+            if done:
+                self.ctx.complete(done)
             self._cond.notify_all()
         # A transfer the wire thread is filling right now completes as NO_DEVICE when it finishes.
-        if done:
-            self.ctx.complete(done)
 
     def replug(self, epoch: int) -> None:
         with self._cond:
@@ -515,9 +518,13 @@ class Wire:
             else:
                 status = TRANSFER_COMPLETED
             t.credit = lateness or 0 if status == TRANSFER_COMPLETED else 0
+            if status != TRANSFER_COMPLETED:
+                # its packets never reach the host: every frame they belong to is faulted
+                for record in t.frames:
+                    record.faulted = True
             t.state = COMPLETING
             ep.filling = None
-        self.ctx.complete([(t, status)])
+            self.ctx.complete([(t, status)])  # under the lock: completions keep the wire's order
 
     def _emit_run(self, ep: _Endpoint, a: int, b: int, t: Transfer | None, slot0: int) -> None:
         run = ep.run
@@ -538,6 +545,7 @@ class Wire:
             if count > 0:
                 if t is not None:
                     self._copy(run, frame, frame.pos, count, t, pos - slot0)
+                    t.frames.append(frame.record)
                     stats.packets_sent += count
                 else:
                     frame.record.faulted = True
