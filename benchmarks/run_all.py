@@ -1,17 +1,17 @@
-"""`make bench`: run every benchmark script; each prints JSON lines of figures."""
+"""`make bench`: every benchmark of ``kinectd bench``, in order; each prints JSON lines of figures."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-SCRIPTS = ["bench_driver.py"]
+from kinect_service.bench import NAMES, load
 
 if __name__ == "__main__":
     failed = 0
-    for script in SCRIPTS:
-        print(f"# {script}", file=sys.stderr, flush=True)
-        failed |= subprocess.run([sys.executable, str(HERE / script), *sys.argv[1:]]).returncode
+    for name in NAMES:
+        if load(name) is None:
+            continue
+        print(f"# kinectd bench {name}", file=sys.stderr, flush=True)
+        failed |= subprocess.run([sys.executable, "-m", "kinect_service.cli", "bench", name, *sys.argv[1:]]).returncode
     sys.exit(failed)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import kinect_driver as kd
 
+from . import bench
 from .udev import rules_text
 
 __all__ = ["main"]
@@ -204,6 +205,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("udev-rules", help="print udev rules that let a normal user open the devices")
     p.set_defaults(func=cmd_udev_rules)
+
+    p = sub.add_parser("bench", help="run a benchmark; prints JSON lines of figures")
+    bench_sub = p.add_subparsers(dest="bench", required=True, metavar="NAME")
+    for name in bench.NAMES:
+        module = bench.load(name)
+        if module is None:
+            continue
+        q = bench_sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
+        module.add_arguments(q)
+        q.set_defaults(func=module.run)
     return parser
 
 

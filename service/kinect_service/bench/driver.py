@@ -1,6 +1,6 @@
-"""Driver benchmarks. Each figure is printed as one JSON line: {"bench": ..., "metric": ..., "value": ..., ...}.
+"""Driver: unpacking, frame assembly, the whole stack, CPU at 30 fps, real-time drops, unplug.
 
-    python benchmarks/bench_driver.py [--quick]
+``kinectd bench driver [--quick]`` prints one JSON line per figure.
 
 unpack: numpy unpack11/unpack10 against a plain C loop compiled and timed in the same run.
 assembler: packets per second through parse_packets + FrameAssembler on in-memory transfers.
@@ -14,11 +14,9 @@ unplug: how long after an unplug the reader gets DeviceGoneError.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -33,11 +31,9 @@ from kinect_driver.packets import PacketStats, parse_packets
 from kinect_driver.protocol import DEPTH_11BIT
 from kinect_driver.unpack import unpack10, unpack11
 
-HERE = Path(__file__).resolve().parent
+from . import emit
 
-
-def emit(bench: str, metric: str, value: float, **extra: object) -> None:
-    print(json.dumps({"bench": bench, "metric": metric, "value": round(value, 4), **extra}), flush=True)
+C_LOOP = Path(__file__).resolve().parent / "unpack11_loop.c"
 
 
 def median_ms(fn, data, repeat: int) -> float:
@@ -62,7 +58,7 @@ def bench_unpack(repeat: int) -> None:
         return
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "unpack11_loop"
-        subprocess.run([compiler, "-O2", str(HERE / "unpack11_loop.c"), "-o", str(exe)], check=True)
+        subprocess.run([compiler, "-O2", str(C_LOOP), "-o", str(exe)], check=True)
         out = subprocess.run([str(exe)], input=depth, capture_output=True, check=True).stdout.decode().split()
     c_ms, c_check = float(out[0]), int(out[1])
     check = 0
@@ -224,10 +220,11 @@ def bench_unplug(trials: int) -> None:
          trials=trials, limit=1.0)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="shorter runs (for a smoke check)")
-    args = parser.parse_args()
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quick", action="store_true", help="shorter runs (a smoke check)")
+
+
+def run(args: argparse.Namespace) -> int:
     q = args.quick
     bench_unpack(50 if q else 300)
     bench_assembler(20 if q else 120)
@@ -235,7 +232,4 @@ def main() -> None:
     bench_cpu(3.0 if q else 10.0)
     bench_realtime(1 if q else 3, 3.0 if q else 10.0)
     bench_unplug(2 if q else 5)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return 0
