@@ -13,7 +13,11 @@ from pathlib import Path
 import kinect_driver as kd
 
 from . import bench
+from .cli_service import add_parsers as add_service_parsers
+from .cli_service import control_via_service
+from .messages import ControlError
 from .udev import rules_text
+from .zenoh_setup import add_zenoh_arguments
 
 __all__ = ["main"]
 
@@ -28,6 +32,14 @@ def _add_device_options(p: argparse.ArgumentParser) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--device", metavar="URL", help="usb:// (first Kinect, the default), usb://SERIAL or emu://SCENE?...")
     group.add_argument("--emulate", metavar="SCENE", help="short for --device emu://SCENE (real-time emulator)")
+
+
+def _add_service_options(p: argparse.ArgumentParser) -> None:
+    """tilt/led go through a running service when one answers, else straight to USB."""
+    p.add_argument("--serial", metavar="S", help="the service to use (default: the only one)")
+    p.add_argument("--service-wait", type=float, default=1.5, metavar="S",
+                   help="seconds to look for a service before using USB directly (default 1.5)")
+    add_zenoh_arguments(p)
 
 
 def cmd_devices(args: argparse.Namespace) -> int:
@@ -57,6 +69,11 @@ def cmd_devices(args: argparse.Namespace) -> int:
 
 
 def cmd_tilt(args: argparse.Namespace) -> int:
+    if not _device_url(args):
+        reply = control_via_service(args, "tilt", {"degrees": args.degrees})
+        if reply is not None:
+            print(f"tilt {reply['degrees']:+.1f} deg requested through the service")
+            return 0
     with kd.open(_device_url(args)) as dev:
         dev.set_tilt(args.degrees)
         if args.wait:
@@ -70,6 +87,11 @@ def cmd_tilt(args: argparse.Namespace) -> int:
 
 
 def cmd_led(args: argparse.Namespace) -> int:
+    if not _device_url(args):
+        reply = control_via_service(args, "led", {"color": args.color})
+        if reply is not None:
+            print(f"led {reply['color']} set through the service")
+            return 0
     with kd.open(_device_url(args)) as dev:
         dev.set_led(args.color)
     return 0
@@ -195,13 +217,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tilt", help="tilt the Kinect (degrees, -27..27)")
     _add_device_options(p)
     p.add_argument("degrees", type=float)
+    _add_service_options(p)
     p.add_argument("--wait", type=float, default=0.0, metavar="S", help="wait up to S seconds for the motion to end")
     p.set_defaults(func=cmd_tilt)
 
     p = sub.add_parser("led", help="set the LED")
     _add_device_options(p)
     p.add_argument("color", choices=kd.LED_COLORS)
+    _add_service_options(p)
     p.set_defaults(func=cmd_led)
+
+    add_service_parsers(sub)
 
     p = sub.add_parser("udev-rules", help="print udev rules that let a normal user open the devices")
     p.set_defaults(func=cmd_udev_rules)
@@ -222,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (kd.KinectError, ValueError) as err:
+    except (kd.KinectError, ValueError, LookupError, ConnectionError, ControlError) as err:
         print(f"kinectd: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

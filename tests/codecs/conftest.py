@@ -1,0 +1,8 @@
+"""Codec tests: make the shared frame table importable (``codecframes``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
