@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import itertools
 import json
 import time
 
@@ -14,7 +15,17 @@ from kinect_driver.emulator import T0, frame_for
 from kinect_service.client import RemoteKinect
 from kinect_service.messages import ControlError
 
-from .procs import Collector, Proc, client, free_endpoint, processes, serve, wait_for_service, wait_for_workers, worker
+from .procs import (
+    Collector,
+    Proc,
+    client,
+    free_endpoint,
+    processes,
+    serve,
+    wait_for_service,
+    wait_for_workers,
+    worker,
+)
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -63,7 +74,7 @@ def test_frames_arrive_as_sent_and_three_workers_share_them_with_none_lost():
         time.sleep(4.0)
         after = sorted({r["seq"] for r in results.values(since=killed_at)})
         assert after, "nothing was processed after the kill"
-        gaps = [b - a - 1 for a, b in zip(after, after[1:]) if b - a > 1]
+        gaps = [b - a - 1 for a, b in itertools.pairwise(after) if b - a > 1]
         assert sum(gaps) <= 1, f"frames lost after the kill: {gaps}"
         assert {r["worker"] for r in results.values(since=killed_at + 0.5)} == {"sleep/w1", "sleep/w2"}
         lost_at_kill = (after[0] - seqs[-1] - 1) if after[0] > seqs[-1] else 0
