@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+BENCH_STAMP := $(VENV)/.bench-stamp
 
 .PHONY: venv demo test bench lint clean
 
@@ -19,7 +20,12 @@ demo: venv
 test: venv
 	$(BIN)/python -m pytest -q
 
-bench: venv
+# the benchmarks' anchors (JPEG-LS, JPEG-XL) and plots need the bench extra
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,bench]'
+	@touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
 lint: venv
