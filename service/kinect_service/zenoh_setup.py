@@ -70,19 +70,30 @@ def _common(config: zenoh.Config, options: ZenohOptions) -> None:
     _set(config, "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments", 2000)
 
 
+def _endpoints(config: zenoh.Config, key: str) -> list[str]:
+    """The endpoints a config file sets (zenoh's own per-mode defaults come back as a dict: not set)."""
+    value = json.loads(config.get_json(key) or "null")
+    return list(value) if isinstance(value, list) else []
+
+
 def service_config(options: ZenohOptions) -> zenoh.Config:
+    """``--listen`` wins; else the config file's listen endpoints; else the default one."""
     config = _base(options)
+    file_listen = _endpoints(config, "listen/endpoints") if options.config_file else []
     _set(config, "mode", "peer")
-    _set(config, "listen/endpoints", list(options.listen) or [DEFAULT_ENDPOINT])
-    _set(config, "connect/endpoints", list(options.connect))
+    _set(config, "listen/endpoints", list(options.listen) or file_listen or [DEFAULT_ENDPOINT])
+    if options.connect or not options.config_file:
+        _set(config, "connect/endpoints", list(options.connect))
     _common(config, options)
     return config
 
 
 def client_config(options: ZenohOptions) -> zenoh.Config:
+    """``--connect`` wins; else the config file's connect endpoints; else the default one."""
     config = _base(options)
+    file_connect = _endpoints(config, "connect/endpoints") if options.config_file else []
     _set(config, "mode", "client")
-    _set(config, "connect/endpoints", list(options.connect) or [DEFAULT_ENDPOINT])
+    _set(config, "connect/endpoints", list(options.connect) or file_connect or [DEFAULT_ENDPOINT])
     _set(config, "connect/timeout_ms", 1000)
     _set(config, "connect/exit_on_failure", True)
     _set(config, "listen/endpoints", [])

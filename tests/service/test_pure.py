@@ -134,3 +134,26 @@ def test_good_requests_and_not_json():
         parse_tilt(b"tilt please")
     with pytest.raises(RequestError, match="JSON object"):
         parse_tilt(b"[1, 2]")
+
+
+def test_zenoh_configs_keep_a_files_endpoints_unless_told_otherwise(tmp_path):
+    import json as _json
+
+    from kinect_service.zenoh_setup import DEFAULT_ENDPOINT, ZenohOptions, client_config, service_config
+
+    def get(config, key):
+        return _json.loads(config.get_json(key))
+
+    assert get(service_config(ZenohOptions()), "listen/endpoints") == [DEFAULT_ENDPOINT]
+    assert get(client_config(ZenohOptions()), "connect/endpoints") == [DEFAULT_ENDPOINT]
+    assert get(service_config(ZenohOptions()), "scouting/multicast/enabled") is False
+    assert get(service_config(ZenohOptions()), "transport/shared_memory/enabled") is False
+    with_file = tmp_path / "z.json5"
+    with_file.write_text('{ listen: { endpoints: ["tcp/127.0.0.1:9999"] }, connect: { endpoints: ["tcp/127.0.0.1:9998"] } }')
+    assert get(service_config(ZenohOptions(config_file=str(with_file))), "listen/endpoints") == ["tcp/127.0.0.1:9999"]
+    assert get(client_config(ZenohOptions(config_file=str(with_file))), "connect/endpoints") == ["tcp/127.0.0.1:9998"]
+    assert get(service_config(ZenohOptions(listen=("tcp/127.0.0.1:1",), config_file=str(with_file))),
+               "listen/endpoints") == ["tcp/127.0.0.1:1"]
+    empty = tmp_path / "empty.json5"
+    empty.write_text("{}")
+    assert get(service_config(ZenohOptions(config_file=str(empty))), "listen/endpoints") == [DEFAULT_ENDPOINT]

@@ -219,3 +219,33 @@ def test_recording_then_serving_it_again_gives_the_same_frames(tmp_path):
         for frame in replayed:
             assert np.array_equal(frame.array, depth_codecs.decode(recorded[frame.seq]).array)
         assert procs[0].interrupt() == 0, procs[0].output
+
+
+def test_status_lists_services_and_workers_and_tilt_goes_through_the_service():
+    endpoint = free_endpoint()
+    with processes() as procs:
+        procs.append(serve(endpoint, "emu://pattern?seed=9"))
+        session = client(endpoint)
+        keys = wait_for_service(session)
+        procs.append(worker(endpoint, "s1", 5))
+        wait_for_workers(session, keys, 1)
+        time.sleep(1.5)  # a worker status message
+        status = Proc("status", "--connect", endpoint)
+        assert status.popen.wait(30) == 0, status.output
+        text = status.output
+        assert f"kinect {keys.serial} (1414): streaming" in text
+        assert f"worker sleep/s1 on {keys.serial}" in text
+        tilt = Proc("tilt", "7", "--connect", endpoint)
+        assert tilt.popen.wait(30) == 0, tilt.output
+        assert "through the service" in tilt.output
+        statuses = Collector(session, keys.status)
+        deadline = time.monotonic() + 10
+        while not any(abs((s["tilt"]["angle_deg"] or 0) - 7) <= 1 for s in statuses.values()):
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        bad = Proc("tilt", "70", "--connect", endpoint)
+        assert bad.popen.wait(30) == 1 and "-27..+27" in bad.output
+        statuses.close()
+        session.close()
+        for proc in procs:
+            assert proc.interrupt() == 0, proc.output
