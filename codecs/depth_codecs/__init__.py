@@ -32,6 +32,7 @@ from .png import Png8, Png16
 from .raw import Raw
 from .rvl import Rvl
 from .units import UNITS, check_array
+from .zsplit import Zsplit
 
 __all__ = [
     "UNITS",
@@ -46,7 +47,7 @@ __all__ = [
     "encode",
 ]
 
-_CODECS: dict[str, Codec] = {c.name: c for c in (Raw(), Png16(), Rvl(), Png8(), Jpeg8(), Kdz())}
+_CODECS: dict[str, Codec] = {c.name: c for c in (Raw(), Png16(), Rvl(), Png8(), Jpeg8(), Kdz(), Zsplit())}
 assert set(_CODECS) == set(CODEC_IDS)
 _META = {"seq": (0, 2**64 - 1), "timestamp": (0, 2**64 - 1), "host_time_ns": (-(2**63), 2**63 - 1)}
 

@@ -32,7 +32,7 @@ HEADER = struct.Struct("<4sHHBBHHHQQqddIIII")
 HEADER_LEN = HEADER.size  # 72
 
 #: codec name → wire id (container byte 8); ids are never reused
-CODEC_IDS: dict[str, int] = {"raw": 1, "png16": 2, "rvl": 3, "png8": 4, "jpeg8": 5, "kdz": 6}
+CODEC_IDS: dict[str, int] = {"raw": 1, "png16": 2, "rvl": 3, "png8": 4, "jpeg8": 5, "kdz": 6, "zsplit": 7}
 _CODEC_NAMES = {v: k for k, v in CODEC_IDS.items()}
 _UNIT_NAMES = {v: k for k, v in UNIT_IDS.items()}
 

@@ -45,8 +45,9 @@ __all__ = ["DEFAULT_CODECS", "Service", "ServiceOptions", "units_for"]
 
 log = logging.getLogger(__name__)
 
-#: per stream: the fastest lossless codec on the stream's own units (measured: docs/codecs.md)
-DEFAULT_CODECS = {"depth": "kdz", "ir": "kdz"}
+#: per stream, the lossless codec measured best on its content (docs/codecs.md): kdz on depth, zsplit on
+#: the IR speckle (kdz there: 1.5× the bytes at 3× the time)
+DEFAULT_CODECS = {"depth": "kdz", "ir": "zsplit"}
 
 
 def codecs_for(units: str) -> list[str]:

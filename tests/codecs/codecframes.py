@@ -11,7 +11,7 @@ import pytest
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
 
-LOSSLESS = ("raw", "png16", "rvl", "kdz")
+LOSSLESS = ("raw", "png16", "rvl", "kdz", "zsplit")
 INTEGER_UNITS = ("disparity", "mm", "ir10")
 NONE_VALUE = {"disparity": 2047, "mm": 0}
 TOP = {"disparity": 2047, "mm": 65535, "ir10": 1023}

@@ -16,7 +16,7 @@ CASES = [(codec, units, name, frame) for codec in LOSSLESS for units in INTEGER_
 
 
 def test_codec_names_are_the_fixed_ones() -> None:
-    assert dc.codecs() == ["jpeg8", "kdz", "png16", "png8", "raw", "rvl"]
+    assert dc.codecs() == ["jpeg8", "kdz", "png16", "png8", "raw", "rvl", "zsplit"]
     assert issubclass(dc.DecodeError, dc.CodecError) and issubclass(dc.DecodeError, ValueError)
     assert issubclass(dc.EncodeError, ValueError)
 

@@ -27,6 +27,8 @@ FRAMES = {  # (array, units) per codec: small, with holes, in the units the code
             (synthetic("ir10", 6, 9, 8), "ir10")],
     "kdz": [(synthetic("mm", 9, 12, 9), "mm"), (synthetic("disparity", 8, 11, 10), "disparity"),
             (synthetic("ir10", 6, 9, 11), "ir10")],
+    "zsplit": [(synthetic("mm", 9, 12, 14), "mm"), (synthetic("disparity", 8, 11, 15), "disparity"),
+               (synthetic("ir10", 6, 9, 16), "ir10")],
     "png8": [(synthetic("m", 9, 12, 12), None)],
     "jpeg8": [(synthetic("m", 16, 16, 13), None)],
 }
