@@ -159,13 +159,22 @@ class Service:
         if wait_for_device is not None and not self.capture.wait_for_device(wait_for_device):
             log.warning("no Kinect yet; the service keeps waiting for one")
 
+    def _expected_serial(self) -> str | None:
+        """The serial the device will have, when the URL says so (usb://SERIAL, emu://)."""
+        if self._emulator is not None:
+            return self._emulator.serial
+        return (self.options.device or "usb://")[len("usb://"):].strip("/") or None
+
     def _declare_when_known(self) -> None:
-        while not self._stop.is_set():
+        """Declare the keys as soon as the serial is known: at once for usb://SERIAL and emu:// (status
+        then says "starting" while the Kinect is awaited), else when the first Kinect opens."""
+        serial = self._expected_serial()
+        while serial is None and not self._stop.is_set():
             if self.capture.wait_for_device(0.2):
-                break
+                serial = self.capture.serial
         if self._stop.is_set():
             return
-        self._declare(Keys(self.capture.serial))
+        self._declare(Keys(serial))
         self._start_threads()
 
     def _start_threads(self) -> None:

@@ -249,3 +249,24 @@ def test_status_lists_services_and_workers_and_tilt_goes_through_the_service():
         session.close()
         for proc in procs:
             assert proc.interrupt() == 0, proc.output
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_serve_waits_for_a_kinect_that_is_not_there_and_stops_cleanly_on_a_signal(sig):
+    import signal as signals
+
+    endpoint = free_endpoint()
+    with processes() as procs:
+        procs.append(Proc("serve", "--device", "usb://0000ABSENT0000", "--listen", endpoint, "--status-every", "1"))
+        session = client(endpoint)
+        keys = wait_for_service(session)
+        assert keys.serial == "0000ABSENT0000"
+        statuses = Collector(session, keys.status)
+        time.sleep(3.0)
+        states = {s["state"] for s in statuses.values()}
+        assert states == {"starting"}, states
+        assert procs[0].popen.poll() is None  # still waiting, not exited
+        statuses.close()
+        session.close()
+        procs[0].popen.send_signal(getattr(signals, sig))
+        assert procs[0].popen.wait(15) == 0, procs[0].output
