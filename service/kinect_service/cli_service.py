@@ -178,7 +178,21 @@ def control_via_service(args: argparse.Namespace, verb: str, request: dict[str, 
         return kinect._control(verb, request)
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run
+
+    return run(args.emulate, args.duration, args.workers, args.worker_kind)
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the whole pipeline on this machine: serve, workers, tracker, live status")
+    p.add_argument("--emulate", default="chase", metavar="SCENE", help="the emulator's scene (default chase)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--workers", type=int, default=2, metavar="N", help="how many workers (default 2)")
+    p.add_argument("--worker-kind", default="clusters", choices=["clusters", "sleep"],
+                   help="clusters (with the tracker) or sleep (the distribution alone)")
+    p.set_defaults(func=cmd_demo)
+
     p = sub.add_parser("serve", help="serve a Kinect on Zenoh: frames, work for workers, status, control")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--device", metavar="URL", help="usb:// (default: the first Kinect), usb://SERIAL or emu://...")

@@ -1,0 +1,157 @@
+"""``kinectd demo``: the whole pipeline on one machine, on loopback, with one live status line.
+
+``kinectd serve`` on an emulated Kinect walking the ``chase`` scene, two ``kinectd worker clusters``
+and ``kinectd tracker``, each its own process, exactly as they would run on a robot and two PCs. The
+demo itself is a client that watches: frame rate, each worker's share, the end-to-end latency (a
+frame's capture host time → its worker's receipt, same clock on one machine) and the target.
+Ctrl-C (or ``--duration``) stops everything cleanly.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter, deque
+from typing import Any
+
+import zenoh
+
+from .keys import Keys
+from .worker import find_service
+from .zenoh_setup import ZenohOptions, open_client
+
+__all__ = ["Demo"]
+
+
+def _free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class Demo:
+    def __init__(self, scene: str = "chase", workers: int = 2, worker_kind: str = "clusters",
+                 endpoint: str | None = None, seed: int = 1) -> None:
+        self.scene, self.workers, self.worker_kind, self.seed = scene, workers, worker_kind, seed
+        self.endpoint = endpoint or _free_endpoint()
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+        self._latency: deque[float] = deque(maxlen=300)
+        self._shares: Counter[str] = Counter()
+        self._target: dict[str, Any] | None = None
+        self._status: dict[str, Any] = {}
+        self._lock = threading.Lock()
+
+    def _spawn(self, name: str, *args: str) -> None:
+        proc = subprocess.Popen([sys.executable, "-m", "kinect_service.cli", *args], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        self.procs.append((name, proc))
+
+    def start(self) -> Keys:
+        ep = self.endpoint
+        self._spawn("serve", "serve", "--device", f"emu://{self.scene}?seed={self.seed}", "--listen", ep, "--quiet",
+                    "--status-every", "3600")
+        session = open_client(ZenohOptions(connect=(ep,)), wait=30, what="kinectd demo")
+        self.session = session
+        keys = Keys(find_service(session, None, 30))
+        for i in range(self.workers):
+            args = ["worker", self.worker_kind, "--id", f"demo{i}", "--connect", ep]
+            self._spawn(f"worker {i}", *args)
+        if self.worker_kind == "clusters":
+            self._spawn("tracker", "tracker", "--connect", ep)
+        self._subs = [
+            session.declare_subscriber(keys.results(self.worker_kind), self._on_result),
+            session.declare_subscriber(keys.status, self._on_status),
+            session.declare_subscriber(keys.target, self._on_target),
+        ]
+        self.keys = keys
+        return keys
+
+    def _on_result(self, sample: zenoh.Sample) -> None:
+        r = json.loads(sample.payload.to_bytes())
+        with self._lock:
+            self._shares[r["worker"]] += 1
+            if r.get("received_ns") and r.get("host_time_ns"):
+                self._latency.append((r["received_ns"] - r["host_time_ns"]) / 1e6)
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._status = json.loads(sample.payload.to_bytes())
+
+    def _on_target(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._target = json.loads(sample.payload.to_bytes())
+
+    def line(self) -> str:
+        with self._lock:
+            latencies = sorted(self._latency)
+            shares, total = dict(self._shares), sum(self._shares.values())
+            status, target = dict(self._status), self._target
+            self._shares.clear()
+        fps = status.get("fps", {}).get("depth", 0.0)
+        share_text = ", ".join(f"{w.split('/')[-1]} {100 * n / total:.0f}%" for w, n in sorted(shares.items())) or "-"
+        if latencies:
+            p50 = latencies[len(latencies) // 2]
+            p99 = latencies[min(len(latencies) - 1, int(0.99 * len(latencies)))]
+            latency = f"latency p50 {p50:.1f} ms p99 {p99:.1f} ms"
+        else:
+            latency = "latency -"
+        if target and target.get("position_m"):
+            x, y, z = target["position_m"]
+            target_text = f"target {target.get('track')} at ({x:+.2f}, {y:+.2f}, {z:.2f}) m"
+        else:
+            target_text = "target -"
+        return (f"{status.get('state', '?')}: depth {fps:.1f} fps | workers {status.get('workers', 0)}: {share_text} | "
+                f"{latency} | {target_text}")
+
+    def failed(self) -> str | None:
+        for name, proc in self.procs:
+            if proc.poll() is not None:
+                return f"{name} exited with {proc.returncode}: {proc.stderr.read()[-2000:]}"
+        return None
+
+    def stop(self) -> None:
+        for sub in getattr(self, "_subs", []):
+            sub.undeclare()
+        if hasattr(self, "session"):
+            self.session.close()
+        for _, proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10
+        for _, proc in self.procs:
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
+def run(scene: str, duration: float | None, workers: int, worker_kind: str) -> int:
+    demo = Demo(scene=scene, workers=workers, worker_kind=worker_kind)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"kinectd demo: serve on emu://{scene}, {workers} {worker_kind} workers"
+          f"{' and the tracker' if worker_kind == 'clusters' else ''}, on {demo.endpoint}; Ctrl-C to stop", flush=True)
+    code = 0
+    try:
+        demo.start()
+        started = time.monotonic()
+        while not stop.wait(1.0):
+            problem = demo.failed()
+            if problem:
+                print(f"kinectd demo: {problem}", file=sys.stderr)
+                code = 1
+                break
+            print(demo.line(), flush=True)
+            if duration is not None and time.monotonic() - started >= duration:
+                break
+    finally:
+        demo.stop()
+    print("kinectd demo: stopped", flush=True)
+    return code
