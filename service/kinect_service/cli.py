@@ -17,6 +17,7 @@ from .cli_service import add_parsers as add_service_parsers
 from .cli_service import control_via_service
 from .messages import ControlError
 from .udev import rules_text
+from .view.cli import add_parser as add_view_parser
 from .zenoh_setup import add_zenoh_arguments
 
 __all__ = ["main"]
@@ -228,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_led)
 
     add_service_parsers(sub)
+    add_view_parser(sub)
 
     p = sub.add_parser("udev-rules", help="print udev rules that let a normal user open the devices")
     p.set_defaults(func=cmd_udev_rules)

@@ -40,11 +40,12 @@ def default_worker_id() -> str:
     return f"{socket.gethostname().split('.')[0]}-{os.getpid()}"
 
 
-def find_service(session: zenoh.Session, serial: str | None, timeout: float | None) -> str:
+def find_service(session: zenoh.Session, serial: str | None, timeout: float | None,
+                 cancel: threading.Event | None = None) -> str:
     """The serial of the service to use: ``serial`` once its ``alive`` token shows, else the only one.
 
     Waits (re-asking twice a second) until one appears; raises LookupError if several do and none was
-    named, or if ``timeout`` passes.
+    named, or if ``timeout`` passes; ConnectionAbortedError once ``cancel`` is set.
     """
     deadline = None if timeout is None else time.monotonic() + timeout
     logged = False
@@ -62,7 +63,10 @@ def find_service(session: zenoh.Session, serial: str | None, timeout: float | No
         if not logged:
             log.warning("waiting for a Kinect service%s", f" {serial}" if serial else "")
             logged = True
-        time.sleep(0.5)
+        if cancel is not None and cancel.wait(0.5):
+            raise ConnectionAbortedError("stopped while waiting for a Kinect service")
+        if cancel is None:
+            time.sleep(0.5)
 
 
 @dataclass(frozen=True)

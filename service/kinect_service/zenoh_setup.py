@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,8 +108,12 @@ def open_service(options: ZenohOptions) -> zenoh.Session:
     return zenoh.open(service_config(options))
 
 
-def open_client(options: ZenohOptions, *, wait: float | None = None, what: str = "client") -> zenoh.Session:
-    """A client session, retrying while the service is not there yet (until ``wait`` seconds; None: forever)."""
+def open_client(options: ZenohOptions, *, wait: float | None = None, what: str = "client",
+                cancel: threading.Event | None = None) -> zenoh.Session:
+    """A client session, retrying while the service is not there yet (until ``wait`` seconds; None: forever).
+
+    Raises ConnectionError when ``wait`` passes, ConnectionAbortedError once ``cancel`` is set.
+    """
     deadline = None if wait is None else time.monotonic() + wait
     endpoints = ", ".join(options.connect or (DEFAULT_ENDPOINT,))
     logged = False
@@ -121,4 +126,7 @@ def open_client(options: ZenohOptions, *, wait: float | None = None, what: str =
             if not logged:
                 log.warning("%s: waiting for the service at %s", what, endpoints)
                 logged = True
-            time.sleep(0.5)
+            if cancel is not None and cancel.wait(0.5):
+                raise ConnectionAbortedError(f"{what}: stopped while waiting for the service") from err
+            if cancel is None:
+                time.sleep(0.5)

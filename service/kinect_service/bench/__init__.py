@@ -12,7 +12,7 @@ from types import ModuleType
 
 __all__ = ["NAMES", "emit", "load"]
 
-NAMES = ("driver", "codecs", "emulator", "service")
+NAMES = ("driver", "codecs", "emulator", "service", "viewer")
 
 
 def load(name: str) -> ModuleType | None:

@@ -1,0 +1,5 @@
+"""``kinectd view``: the browser viewer (one static page, one WebSocket; no build step, no CDN)."""
+
+from .server import Viewer
+
+__all__ = ["Viewer"]
