@@ -10,16 +10,26 @@ import kinect_driver.emulator as package
 ROOT = Path(package.__file__).parent
 
 
+def package_of(path: Path) -> list[str]:
+    """The package a module file belongs to (subpackages of the emulator included)."""
+    try:
+        inner = path.resolve().parent.relative_to(ROOT.resolve()).parts
+    except ValueError:
+        inner = ()
+    return ["kinect_driver", "emulator", *inner]
+
+
 def imported_modules(path: Path) -> list[tuple[int, str]]:
     """Absolute names of everything a module imports (relative imports resolved in the package)."""
     tree = ast.parse(path.read_text(), filename=str(path))
+    package = package_of(path)
     names = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names += [(node.lineno, alias.name) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = ["kinect_driver", "emulator"][: max(0, 2 - (node.level - 1))]
+                base = package[: max(0, len(package) - (node.level - 1))]
                 module = ".".join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ""
@@ -38,6 +48,12 @@ def test_no_module_imports_the_driver():
             if parts[0] == "kinect_driver" and (len(parts) == 1 or parts[1] != "emulator"):
                 offending.append(f"{path.name}:{line} imports {name}")
     assert offending == []
+
+
+def test_relative_imports_resolve_in_subpackages(tmp_path):
+    scene = ROOT / "scene" / "geometry.py"
+    names = [n for _, n in imported_modules(scene)]
+    assert "kinect_driver.emulator.depthmodel" in names and "kinect_driver.emulator.scene.schema" in names
 
 
 def test_the_scan_catches_driver_imports(tmp_path):

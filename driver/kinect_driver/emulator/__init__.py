@@ -13,8 +13,9 @@ from .emulator import Emulator, frame_for
 from .faults import Faults
 from .history import SentFrame
 from .packetizer import T0, frame_index, timestamp
-from .scenes import BUILTIN_SCENES, Scene, Truth
+from .scene import SceneError
+from .scenes import BUILTIN_SCENES, Scene, SensorState, Truth, TruthObject
 from .url import parse_url
 
-__all__ = ["BUILTIN_SCENES", "T0", "Emulator", "Faults", "Scene", "SentFrame", "Truth", "frame_for",
-           "frame_index", "parse_url", "timestamp"]
+__all__ = ["BUILTIN_SCENES", "T0", "Emulator", "Faults", "Scene", "SceneError", "SensorState", "SentFrame", "Truth",
+           "TruthObject", "frame_for", "frame_index", "parse_url", "timestamp"]

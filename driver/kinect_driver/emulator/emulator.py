@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import threading
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,7 +24,8 @@ from .faults import Faults
 from .history import History, SentFrame
 from .motor import MotorFunction, MotorTruth, Servo
 from .packetizer import MODES
-from .scenes import Scene, Truth, make_scene
+from .renderproc import RenderWorker
+from .scenes import Scene, SensorState, Truth, make_scene
 from .url import parse_url
 from .wire import Wire
 
@@ -54,26 +57,41 @@ def to_mode_bits(raw11: np.ndarray, mode: str) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-def _scene_for(scene: str, seed: int, params: tuple[tuple[str, Any], ...]) -> Scene:
+def _scene_for(scene: str, seed: int, params: tuple[tuple[str, Any], ...], file_id: tuple[int, int] | None) -> Scene:
     return make_scene(scene, seed, dict(params))
 
 
+def _file_id(scene: str) -> tuple[int, int] | None:
+    """(mtime_ns, size) of a scene file, so that an edited file is not served from the cache."""
+    if "/" not in scene and not scene.endswith(".json"):
+        return None
+    try:
+        st = Path(scene).stat()
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
+
+
 def frame_for(scene: str, seed: int, stream: str, mode: str, k: int,
-              scene_params: Mapping[str, Any] | None = None) -> np.ndarray:
+              scene_params: Mapping[str, Any] | None = None, *, sensor: SensorState | None = None) -> np.ndarray:
     """The raw frame the emulator sends as frame k of a stream: a pure function of its arguments.
 
-    ``mode`` is "11bit" or "10bit" for depth, "ir" for IR. Another process recomputes what an
-    emulator sent for ``Frame.timestamp`` ts with ``k = (ts - T0[stream]) // 2_000_000``
+    ``mode`` is "11bit" or "10bit" for depth, "ir" for IR. ``scene`` is a built-in name or a scene
+    file path. ``sensor`` is the state the frame was rendered from (``SentFrame.sensor``); None means
+    the scene's initial state, which is what an emulator sends as long as nobody moves the motor or
+    the robot. Another process recomputes what an emulator sent for ``Frame.timestamp`` ts with
+    ``k = (ts - T0[stream]) // 2_000_000``
     (:data:`~kinect_driver.emulator.packetizer.T0`, :func:`~kinect_driver.emulator.packetizer.frame_index`).
     """
-    built = _scene_for(scene, seed, tuple(sorted((scene_params or {}).items())))
-    return _render(built, Calibration.for_seed(seed), stream, mode, k)
+    built = _scene_for(scene, seed, tuple(sorted((scene_params or {}).items())), _file_id(scene))
+    return _render(built, Calibration.for_seed(seed), stream, mode, k, sensor)
 
 
-def _render(scene: Scene, calibration: Calibration, stream: str, mode: str, k: int) -> np.ndarray:
+def _render(scene: Scene, calibration: Calibration, stream: str, mode: str, k: int,
+            sensor: SensorState | None = None) -> np.ndarray:
     if MODES[mode].stream != stream:
         raise ValueError(f"mode {mode!r} is not a mode of stream {stream!r}")
-    raw = scene.render(stream, k, calibration)
+    raw = scene.render(stream, k, calibration, sensor)
     expected = MODES[mode].shape
     if raw.shape != expected or raw.dtype != np.uint16:
         raise ValueError(f"scene {scene.name!r} rendered {raw.dtype}{raw.shape} for {stream}, expected uint16{expected}")
@@ -84,7 +102,8 @@ class Emulator:
     """A Kinect v1 in software, plugged in under pyusb as a backend.
 
     Args:
-        scene: a built-in scene name ("pattern", "replay") or a :class:`~kinect_driver.emulator.scenes.Scene`.
+        scene: a built-in scene name ("pattern", "replay", "empty_room", "walk", "crossing", "chase"),
+            the path of a scene file (docs/scenes.md), or a :class:`~kinect_driver.emulator.scenes.Scene`.
         seed: seeds the scene, the calibration profile, serial numbers and motor noise.
         model: "1414" (camera + motor + audio), "1473" (camera with another bcdDevice, no motor
             device, audio), "k4w" (camera 0x02BF with alt setting 1, audio 0x02BE -> 0x02C3).
@@ -97,7 +116,8 @@ class Emulator:
         scene_params: parameters of the scene (replay: ``dir``, ``scale``).
 
     Raises:
-        ValueError: an argument out of range, an unknown scene or model.
+        ValueError: an argument out of range, an unknown scene or model; a bad scene file raises
+            :class:`~kinect_driver.emulator.scene.SceneError` (a ValueError) naming the field.
     """
 
     def __init__(self, scene: str | Scene = "pattern", seed: int = 1, model: str = "1414", pace: str = "unpaced",
@@ -123,6 +143,9 @@ class Emulator:
         if isinstance(scene, Scene) and scene_params:
             raise ValueError("scene_params apply to a scene named by string only")
         self._calibration = Calibration.for_seed(seed)
+        # Expensive scenes render one frame ahead in a worker process at realtime pace (renderproc.py).
+        self._ahead = RenderWorker(self._scene, self._calibration) \
+            if self._scene.render_ahead and pace == "realtime" else None
         self._camera_serial = device_serial(seed, "camera") if model == "1414" else K4W_CAMERA_SERIAL
         self._audio_serial = device_serial(seed, "audio")
         self._kernel_driver = bool(kernel_driver)
@@ -133,9 +156,12 @@ class Emulator:
         self._devices: dict[str, UsbDevice] = {}
         self._bus = Bus(number=1)
         self._history = History()
-        self._servo = Servo(seed, alt_led=model != "1414")
+        initial = self._scene.initial_sensor
+        self._servo = Servo(seed, alt_led=model != "1414", angle_deg=initial.tilt_deg)
+        self._robot_pose = tuple(float(v) for v in initial.robot_pose)
         self.backend = EmuBackend(self, access, synthetic_firmware() if provide_firmware else None)
-        self._wire = Wire(pace=pace, faults=faults, render=self._render, history=self._history, ctx=self.backend.ctx)
+        self._wire = Wire(pace=pace, faults=faults, render=self._render, history=self._history, ctx=self.backend.ctx,
+                          sensor=self.sensor_state)
         self._camera = CameraFunction(model, self._calibration, self._wire, seed)
         self._motor = MotorFunction(self._servo) if model == "1414" else None
         self._audio = AudioFunction(model, self._servo, self._audio_executed)
@@ -266,8 +292,25 @@ class Emulator:
 
     # -- what was sent -------------------------------------------------------------------------
 
-    def _render(self, stream: str, mode: str, k: int) -> np.ndarray:
-        return _render(self._scene, self._calibration, stream, mode, k)
+    def _render(self, stream: str, mode: str, k: int, sensor: object = None) -> np.ndarray:
+        if self._ahead is not None and threading.current_thread() is self._wire.thread:
+            raw = self._ahead.get(stream, k, sensor)
+            if raw is not None:
+                return to_mode_bits(raw, mode) if stream == "depth" else raw
+        return _render(self._scene, self._calibration, stream, mode, k, sensor)  # type: ignore[arg-type]
+
+    def sensor_state(self) -> SensorState:
+        """The sensor's state now: the motor's true angle (to 0.01°) and the robot pose. Each frame
+        records the state it was rendered from when it starts (``SentFrame.sensor``)."""
+        return SensorState(round(self._servo.angle(), 2), self._robot_pose)  # type: ignore[arg-type]
+
+    def set_robot_pose(self, x_m: float, y_m: float, yaw_deg: float) -> None:
+        """Move the robot base (scene world frame: metres, degrees counter-clockwise from +x); frames
+        started from now on are rendered from there. Scenes without a world ignore it."""
+        pose = (float(x_m), float(y_m), float(yaw_deg))
+        if not all(math.isfinite(v) for v in pose):
+            raise ValueError(f"robot pose must be finite numbers, got {pose!r}")
+        self._robot_pose = pose
 
     def sent(self, stream: str, timestamp: int) -> np.ndarray:
         """The raw frame sent with this 64-bit device timestamp: depth (480, 640) uint16 (11-bit, 2047 =
@@ -279,18 +322,24 @@ class Emulator:
         record = self._history.find(stream, timestamp)
         if record is None:
             raise KeyError(f"no {stream} frame was sent with timestamp {timestamp}")
-        return self._render(stream, record.mode, record.k)
+        return self._render(stream, record.mode, record.k, record.sensor)
 
     def history(self, stream: str) -> list[SentFrame]:
         """Frames started on a stream, oldest first (at least the last 10 000)."""
         return self._history.list(stream)
 
     def truth(self, timestamp: int) -> Truth:
-        """Ground truth of the scene for the depth frame with this timestamp (KeyError if none)."""
+        """Ground truth of the scene for the depth frame with this timestamp: ``.labels`` (480x640
+        int32, 0 = nothing, else an object id; pixels without a reading keep the label of the surface
+        there) and ``.objects`` (:class:`~kinect_driver.emulator.scenes.TruthObject`).
+
+        Raises:
+            KeyError: no depth frame carried this timestamp (within the history kept).
+        """
         record = self._history.find("depth", timestamp)
         if record is None:
             raise KeyError(f"no depth frame was sent with timestamp {timestamp}")
-        return self._scene.truth(record.k)
+        return self._scene.truth(record.k, record.sensor, self._calibration)
 
     def stats(self, stream: str) -> dict[str, int]:
         """Wire counters of a stream: frames_sent, packets_sent, packets_lost_no_transfer, packets_faulted."""
@@ -333,8 +382,14 @@ class Emulator:
     # -- resources -----------------------------------------------------------------------------
 
     def cpu_seconds(self) -> float:
-        """CPU seconds used by the emulator's own thread (wire: pacing, rendering, packing, copying)."""
+        """CPU seconds used by the emulator's own thread (wire: pacing, rendering, packing, copying).
+        The render worker of rendered worlds at realtime pace is another process: see
+        :meth:`render_cpu_seconds`."""
         return self._wire.cpu_seconds()
+
+    def render_cpu_seconds(self) -> float:
+        """CPU seconds of the render worker process (0 when there is none: pattern, replay, unpaced)."""
+        return self._ahead.cpu_seconds if self._ahead is not None else 0.0
 
     def close(self) -> None:
         """Stop the emulator's thread; devices go away. Safe to call twice."""
@@ -344,3 +399,5 @@ class Emulator:
             self._closed = True
         self.unplug()
         self._wire.close()
+        if self._ahead is not None:
+            self._ahead.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 HISTORY_FRAMES = 20_000
 
@@ -20,25 +21,29 @@ class SentFrame:
             lost because no transfer was queued, or the stream stopped or the device went away
             before the frame was complete.
         epoch: plug epoch (0 at creation, +1 per replug).
+        sensor: the :class:`~kinect_driver.emulator.scenes.SensorState` (motor tilt, robot pose) the
+            frame was rendered from; pass it to ``frame_for(..., sensor=...)`` to recompute the frame.
     """
 
     timestamp: int
     seq: int
     faulted: bool
     epoch: int
+    sensor: Any = None
 
 
 class FrameRecord:
     """Mutable counterpart of :class:`SentFrame` while the wire thread may still mark it faulted."""
 
-    __slots__ = ("epoch", "faulted", "k", "mode", "stream", "timestamp")
+    __slots__ = ("epoch", "faulted", "k", "mode", "sensor", "stream", "timestamp")
 
-    def __init__(self, stream: str, mode: str, k: int, timestamp: int, epoch: int, faulted: bool) -> None:
+    def __init__(self, stream: str, mode: str, k: int, timestamp: int, epoch: int, faulted: bool,
+                 sensor: Any = None) -> None:
         self.stream, self.mode, self.k, self.timestamp = stream, mode, k, timestamp
-        self.epoch, self.faulted = epoch, faulted
+        self.epoch, self.faulted, self.sensor = epoch, faulted, sensor
 
     def frozen(self) -> SentFrame:
-        return SentFrame(self.timestamp, self.k, self.faulted, self.epoch)
+        return SentFrame(self.timestamp, self.k, self.faulted, self.epoch, self.sensor)
 
 
 class History:

@@ -57,11 +57,12 @@ class MotorTruth:
 class Servo:
     """The tilt mechanism and the accelerometer riding on it. Thread-safe."""
 
-    def __init__(self, seed: int, alt_led: bool = False) -> None:
+    def __init__(self, seed: int, alt_led: bool = False, angle_deg: float = 0.0) -> None:
         self._lock = threading.Lock()
         self._noise = np.random.default_rng([seed, 0x7117])
-        self._start_angle = 0.0
-        self._target = 0.0
+        angle_deg = max(-LIMIT_DEG, min(LIMIT_DEG, float(angle_deg)))
+        self._start_angle = angle_deg  # where the arm rests at power-on (a scene's initial tilt)
+        self._target = angle_deg
         self._t_cmd = time.monotonic()
         self._at_limit = False
         # 1473/K4W LEDs are driven with the audio firmware's codes, the 1414's with the motor's.
@@ -98,6 +99,11 @@ class Servo:
         if travelled >= abs(distance):
             return self._target
         return self._start_angle + math.copysign(travelled, distance)
+
+    def angle(self) -> float:
+        """The true angle now (degrees)."""
+        with self._lock:
+            return self._angle(time.monotonic())
 
     def state(self) -> tuple[float, int]:
         """(true angle in degrees, status code) now."""

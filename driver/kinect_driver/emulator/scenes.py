@@ -1,7 +1,8 @@
 """The emulated world: scenes render depth (through the calibration) and IR, and know their ground truth.
 
-A scene is a pure function of its construction arguments and the frame index k (frame k shows the
-world at t = k / 30 s after the stream started). Built-ins:
+A scene is a pure function of its construction arguments, the frame index k (frame k shows the
+world at t = k / 30 s after the stream started) and the :class:`SensorState` (motor tilt, robot pose)
+the emulator recorded for that frame. Built-ins here:
 
 * ``pattern``: a back wall and a floor, three moving shapes (a bar, a box, a disc) at different
   depths, fixed no-reading regions (a "window" beyond range, a light-absorbing panel, sparse dropout)
@@ -11,6 +12,8 @@ world at t = k / 30 s after the stream started). Built-ins:
 
 Both render millimetres first and convert with the camera's :class:`DepthModel`, so a driver's
 raw -> mm table recovers the millimetres up to quantisation. IR is synthesised from the millimetres.
+The rendered worlds (``empty_room``, ``walk``, ``crossing``, ``chase`` and scene files) live in
+:mod:`kinect_driver.emulator.scene`.
 """
 
 from __future__ import annotations
@@ -40,17 +43,86 @@ _BASELINE_MM = 75.0
 
 
 @dataclass(frozen=True)
-class Truth:
-    """Ground truth of one depth frame: per-pixel object ids (0 = background) and the objects.
+class SensorState:
+    """Where the sensor was when a frame was started: the motor's tilt and the robot's pose.
 
-    ``objects`` are dicts with ``id``, ``kind``, ``bbox`` ([x0, y0, x1, y1], x1/y1 exclusive, of the
-    object's visible pixels) and ``depth_mm``; objects entirely out of view or hidden are omitted.
-    Labels describe the scene's geometry, not the measurement: a no-reading pixel on an object is
-    still labelled with it.
+    ``tilt_deg`` is the tilt motor's angle (positive up); ``robot_pose`` is (x_m, y_m, yaw_deg) of the
+    robot base in the scene's world frame. Scenes without a world (pattern, replay) ignore both.
+    """
+
+    tilt_deg: float = 0.0
+    robot_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class TruthObject:
+    """One object of a frame's ground truth. Dict-style access (``obj["bbox"]``) works too.
+
+    Attributes:
+        id: the object's label in :attr:`Truth.labels` (>= 1).
+        kind: "person", "box", "wall" or "floor" (the ``pattern`` scene uses its shapes' names).
+        name: the name the scene gives it.
+        target: True for the person a scene marks ``"target": true``.
+        bbox: [x0, y0, x1, y1] of its labelled pixels (x1, y1 exclusive), None if it has none.
+        pixels: labelled pixel count (no-reading pixels included).
+        centroid_m: mean of its labelled pixels that have a reading, back-projected (camera frame: x
+            right, y down, z forward; metres), None if it has none.
+        body_center_m: people: the torso's centre (camera frame, metres) whether visible or not; boxes:
+            the box's centre; None otherwise.
+        joints: people: name -> (x, y, z) camera frame, metres (head, neck, shoulders, elbows, hands,
+            hips, knees, feet, left_/right_ prefixed); empty otherwise.
+        depth_mm: mean measured depth of its pixels that have a reading (None if none).
+    """
+
+    id: int
+    kind: str
+    name: str = ""
+    target: bool = False
+    bbox: list[int] | None = None
+    pixels: int = 0
+    centroid_m: tuple[float, float, float] | None = None
+    body_center_m: tuple[float, float, float] | None = None
+    joints: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    depth_mm: float | None = None
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.__dataclass_fields__:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return getattr(self, key) if key in self.__dataclass_fields__ else default
+
+    @property
+    def visible(self) -> bool:
+        """True if any pixel of the frame is labelled with it."""
+        return self.pixels > 0
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth of one depth frame: per-pixel object ids (0 = nothing) and the objects.
+
+    Labels describe the scene's geometry, not the measurement: a no-reading pixel on an object (its
+    shadow, a dropout) is still labelled with it. ``objects`` are :class:`TruthObject`; rendered worlds
+    list every object of the scene (``pixels == 0`` when out of view), the ``pattern`` scene only
+    those in view.
     """
 
     labels: np.ndarray
-    objects: list[dict[str, Any]] = field(default_factory=list)
+    objects: list[TruthObject] = field(default_factory=list)
+
+    def object(self, key: int | str) -> TruthObject:
+        """The object with this id or name (KeyError if none)."""
+        for obj in self.objects:
+            if obj.id == key or obj.name == key:
+                return obj
+        raise KeyError(key)
+
+    @property
+    def target(self) -> TruthObject | None:
+        """The person marked as the target, or None."""
+        return next((obj for obj in self.objects if obj.target), None)
 
 
 def _rng(seed: int, tag: str) -> np.random.Generator:
@@ -65,12 +137,15 @@ class Scene(ABC):
     """What the emulator needs of a world. Subclasses implement :meth:`render_mm` and :meth:`truth`.
 
     :meth:`render` converts :meth:`render_mm` through the calibration (depth) or synthesises
-    projector speckle from it (IR); override it for a different IR model. A scene with a static
-    background may also implement :meth:`background_mm` and :meth:`frame_mm`, so that only the
-    regions that differ from the background are converted (the result is identical).
+    projector speckle from it (IR); override it for a different IR model (rendered worlds override
+    it to use the sensor state). A scene with a static background may also implement
+    :meth:`background_mm` and :meth:`frame_mm`, so that only the regions that differ from the
+    background are converted (the result is identical).
     """
 
     name: str = "scene"
+    #: the emulator renders frame k + 1 on a helper thread while frame k is sent (expensive scenes)
+    render_ahead: bool = False
 
     def __init__(self, seed: int) -> None:
         self.seed = seed
@@ -85,8 +160,13 @@ class Scene(ABC):
         """Depth of frame k in millimetres, uint16 (480, 640), 0 = no reading."""
 
     @abstractmethod
-    def truth(self, k: int) -> Truth:
-        """Ground truth of depth frame k."""
+    def truth(self, k: int, sensor: SensorState | None = None, calibration: Calibration | None = None) -> Truth:
+        """Ground truth of depth frame k (seen from ``sensor``; None: :attr:`initial_sensor`)."""
+
+    @property
+    def initial_sensor(self) -> SensorState:
+        """The sensor state before anyone moves the motor or the robot."""
+        return SensorState()
 
     def background_mm(self) -> np.ndarray | None:
         """The static part of every frame (None: no such thing)."""
@@ -97,9 +177,10 @@ class Scene(ABC):
         :meth:`background_mm` (None: it may differ anywhere)."""
         return self.render_mm(k), None
 
-    def render(self, stream: str, k: int, calibration: Calibration) -> np.ndarray:
+    def render(self, stream: str, k: int, calibration: Calibration,
+               sensor: SensorState | None = None) -> np.ndarray:
         """Frame k as the camera produces it: ``"depth"`` -> raw 11-bit (480, 640), 2047 = none;
-        ``"ir"`` -> 10-bit IR (488, 640)."""
+        ``"ir"`` -> 10-bit IR (488, 640). This base implementation ignores ``sensor``."""
         if stream not in ("depth", "ir"):
             raise ValueError(f"unknown stream {stream!r}; expected 'depth' or 'ir'")
         mm, regions = self.frame_mm(k)
@@ -259,7 +340,7 @@ class PatternScene(Scene):
                 regions.append((rows, cols))
         return mm, regions
 
-    def truth(self, k: int) -> Truth:
+    def truth(self, k: int, sensor: SensorState | None = None, calibration: Calibration | None = None) -> Truth:
         labels = np.zeros(DEPTH_SHAPE, dtype=np.int32)
         placed = []
         for shape, x, y, mask in self._layout(k):
@@ -268,13 +349,24 @@ class PatternScene(Scene):
                 rows, cols, m = clipped
                 labels[rows, cols][m] = shape.id
                 placed.append(shape)
+        mm = self.render_mm(k)
+        c = calibration or Calibration.for_seed(self.seed)
+        f = c.reference_distance / (2.0 * c.reference_pixel_size)
         objects = []
         for shape in placed:
             ys, xs = np.nonzero(labels == shape.id)
             if len(xs):
-                objects.append({"id": shape.id, "kind": shape.kind,
-                                "bbox": [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1],
-                                "depth_mm": shape.depth_mm})
+                z = mm[ys, xs].astype(np.float64) / 1000.0
+                seen = z > 0
+                centroid = None
+                if seen.any():
+                    zs = z[seen]
+                    centroid = (float(np.mean((xs[seen] - 320.0) * zs / f)),
+                                float(np.mean((ys[seen] - 240.0) * zs / f)), float(np.mean(zs)))
+                objects.append(TruthObject(
+                    id=shape.id, kind=shape.kind, name=shape.kind, pixels=len(xs),
+                    bbox=[int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1],
+                    centroid_m=centroid, depth_mm=float(shape.depth_mm)))
         return Truth(labels=labels, objects=objects)
 
 
@@ -332,7 +424,8 @@ class ReplayScene(Scene):
             self._cache.popitem(last=False)
         return mm
 
-    def render(self, stream: str, k: int, calibration: Calibration) -> np.ndarray:
+    def render(self, stream: str, k: int, calibration: Calibration,
+               sensor: SensorState | None = None) -> np.ndarray:
         # The folder loops: converted frames are cached too (per stream and image, for one calibration).
         if self._rendered_for != calibration:
             self._rendered.clear()
@@ -349,7 +442,7 @@ class ReplayScene(Scene):
             self._rendered.move_to_end(key)
         return cached
 
-    def truth(self, k: int) -> Truth:
+    def truth(self, k: int, sensor: SensorState | None = None, calibration: Calibration | None = None) -> Truth:
         return Truth(labels=np.zeros(DEPTH_SHAPE, dtype=np.int32), objects=[])
 
 
@@ -364,11 +457,13 @@ def _is_png_gray16(path: Path) -> bool:
         and head[24] == 16 and head[25] == 0
 
 
-BUILTIN_SCENES = ("pattern", "replay")
+BUILTIN_SCENES = ("pattern", "replay", "empty_room", "walk", "crossing", "chase")
 
 
 def make_scene(name: str, seed: int, params: Mapping[str, Any] | None = None) -> Scene:
-    """Build a built-in scene by name; ValueError for an unknown name or parameter."""
+    """Build a scene: a built-in name, or the path of a scene file (a name with a '/' or ending in
+    '.json'; ``docs/scenes.md``). ValueError for an unknown name or parameter; a bad scene file raises
+    :class:`~kinect_driver.emulator.scene.SceneError` (a ValueError) naming the field."""
     params = dict(params or {})
     if name == "pattern":
         if params:
@@ -381,5 +476,11 @@ def make_scene(name: str, seed: int, params: Mapping[str, Any] | None = None) ->
         if "dir" not in params:
             raise ValueError("scene 'replay' needs the parameter 'dir'")
         return ReplayScene(seed, params["dir"], params.get("scale", 1.0))
-    raise ValueError(f"unknown scene {name!r}; built-in scenes: {list(BUILTIN_SCENES)} "
-                     "(scene files are not supported yet)")
+    from . import scene as world  # the rendered worlds; imported here (scene imports this module)
+
+    if name in world.BUILTIN_WORLDS or world.is_scene_path(name):
+        if params:
+            raise ValueError(f"scene {name!r} takes no parameters, got {sorted(params)}")
+        return world.load_scene(name, seed)
+    raise ValueError(f"unknown scene {name!r}; built-in scenes: {list(BUILTIN_SCENES)}, "
+                     "or the path of a scene file (docs/scenes.md)")

@@ -1,7 +1,9 @@
 """``emu://`` URLs (DESIGN.md): the emulator's configuration as one string.
 
 ``emu://SCENE?seed=1&model=1414&pace=realtime&loss=0.001&duplicate=0&reorder=0&corrupt=0&truncate=0
-&stall_ms=0&unplug_at_s=5&replug_at_s=7&fault_seed=1`` and ``emu://replay?dir=PATH&scale=1``.
+&stall_ms=0&unplug_at_s=5&replug_at_s=7&fault_seed=1`` and ``emu://replay?dir=PATH&scale=1``. SCENE is
+a built-in name (``pattern``, ``replay``, ``empty_room``, ``walk``, ``crossing``, ``chase``) or a scene
+file path (``emu:///abs/scene.json``).
 Defaults are the constructor's, except ``pace``, which is ``realtime`` for URLs. Also accepted:
 ``kernel_driver`` (0/1), ``access`` (ok/denied), ``provide_firmware`` (0/1). Unknown or repeated
 parameters and bad values raise ValueError naming the parameter.

@@ -47,7 +47,7 @@ from .packetizer import MODES, Packetizer, StreamMode, timestamp
 COMPLETING = 3
 MIN_PASS_S = 0.002
 LOSS_GRACE_MF = 16
-Renderer = Callable[[str, str, int], np.ndarray]
+Renderer = Callable[[str, str, int, object], np.ndarray]
 _STREAM_CODE = {"depth": 1, "ir": 2}
 
 
@@ -88,6 +88,17 @@ class _Run:
         self.delay = 0
         self.last_end = start_mf
         self.bases: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.sensors: dict[int, object] = {}
+
+    def sensor(self, k: int) -> object:
+        """The sensor state (motor tilt, robot pose) frame k is rendered from: sampled once, when the
+        frame (or a neighbour that borrows its packets) first needs it."""
+        state = self.sensors.get(k)
+        if state is None:
+            state = self.sensors[k] = self.wire.sensor()
+            for old in [j for j in self.sensors if j < k - 8]:
+                del self.sensors[old]
+        return state
 
     def plan(self, k: int) -> FramePlan:
         plan = self.plans.get(k)
@@ -116,7 +127,7 @@ class _Run:
         nominal = self.start_mf + (k * 800 + 1) // 3 + self.delay
         start = max(nominal, self.last_end)
         record = FrameRecord(self.mode.stream, self.mode.name, k, timestamp(self.mode.stream, k),
-                             self.epoch, plan.touched)
+                             self.epoch, plan.touched, self.sensor(k))
         frame = _Frame(k, start, plan, record)
         self.last_end = start + frame.w
         self.frames.append(frame)
@@ -125,7 +136,7 @@ class _Run:
     def base(self, k: int) -> np.ndarray:
         rows = self.bases.get(k)
         if rows is None:
-            raw = self.wire.render(self.mode.stream, self.mode.name, k)
+            raw = self.wire.render(self.mode.stream, self.mode.name, k, self.sensor(k))
             m = self.mode.packets
             rows = self.packetizer.build(raw, self.seq0 + k * m, timestamp(self.mode.stream, k))
             self.bases[k] = rows
@@ -180,12 +191,14 @@ class Wire:
     """Owns the endpoints of the emulated camera, the pacing thread, and the plug state of the wire."""
 
     def __init__(self, *, pace: str, faults: Faults, render: Renderer, history: History,
-                 ctx: EventContext, name: str = "kinect-emulator-wire") -> None:
+                 ctx: EventContext, sensor: Callable[[], object] | None = None,
+                 name: str = "kinect-emulator-wire") -> None:
         if pace not in ("realtime", "unpaced"):
             raise ValueError(f"pace must be 'realtime' or 'unpaced', got {pace!r}")
         self.pace = pace
         self.faults = faults
         self.render = render
+        self.sensor: Callable[[], object] = sensor or (lambda: None)
         self.history = history
         self.ctx = ctx
         self.epoch = 0
@@ -200,6 +213,11 @@ class Wire:
         self._cpu_done = 0.0
         self._thread = threading.Thread(target=self._main, name=name, daemon=True)
         self._thread.start()
+
+    @property
+    def thread(self) -> threading.Thread:
+        """The wire thread."""
+        return self._thread
 
     # -- called from other threads -------------------------------------------------------------
 
