@@ -24,6 +24,7 @@ from .errors import (
     StreamClosedError,
     TransferError,
     UsbAccessError,
+    UsbBandwidthError,
 )
 from .motor import LED_COLORS, TiltState
 from .stream import Frame, FrameStream, StreamStats
@@ -54,6 +55,7 @@ __all__ = [
     "TiltState",
     "TransferError",
     "UsbAccessError",
+    "UsbBandwidthError",
     "depth_to_points",
     "list_devices",
     "open",

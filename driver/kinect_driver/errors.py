@@ -12,6 +12,7 @@ would naturally catch, so ``except TimeoutError`` or ``except PermissionError`` 
     ├── UsbAccessError (PermissionError)       no permission to open the device: install the udev rules
     ├── LibusbMissingError (ImportError)       no libusb-1.0 to talk to USB with
     ├── TransferError (OSError)                any other USB failure, with libusb's code
+    │   └── UsbBandwidthError                  the host controller has no isochronous bandwidth left
     ├── ProtocolError                          the device answered, but not as the protocol says
     ├── StreamClosedError                      reading a stream that was stopped
     └── MotorUnavailableError (RuntimeError)   tilt/LED/accelerometer cannot be reached on this device
@@ -37,6 +38,7 @@ __all__ = [
     "StreamClosedError",
     "TransferError",
     "UsbAccessError",
+    "UsbBandwidthError",
 ]
 
 
@@ -85,6 +87,14 @@ class TransferError(KinectError, OSError):
     def __init__(self, message: str, code: int | None = None) -> None:
         super().__init__(message)
         self.code = code
+
+
+class UsbBandwidthError(TransferError):
+    """The USB host controller refused the stream's isochronous bandwidth.
+
+    One Kinect streaming depth + IR holds 3840 of the 6000 bytes per microframe a USB 2.0 controller
+    gives periodic transfers, so a second Kinect (or a webcam) on the same controller leaves too little.
+    """
 
 
 class StreamClosedError(KinectError):

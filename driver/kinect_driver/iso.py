@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DeviceGoneError, TransferError
+from .errors import DeviceGoneError, KinectError, TransferError, UsbBandwidthError
 
 __all__ = [
     "IsoPacketDescriptor",
@@ -41,7 +41,7 @@ __all__ = [
 TRANSFER_TYPE_ISOCHRONOUS = 1
 TRANSFER_COMPLETED, TRANSFER_ERROR, TRANSFER_TIMED_OUT, TRANSFER_CANCELLED = 0, 1, 2, 3
 TRANSFER_STALL, TRANSFER_NO_DEVICE, TRANSFER_OVERFLOW = 4, 5, 6
-ERROR_NO_DEVICE, ERROR_NOT_FOUND, ERROR_INTERRUPTED = -4, -5, -10
+ERROR_IO, ERROR_NO_DEVICE, ERROR_NOT_FOUND, ERROR_INTERRUPTED, ERROR_NO_MEM = -1, -4, -5, -10, -11
 _STATUS_NAMES = {0: "completed", 1: "error", 2: "timed out", 3: "cancelled", 4: "stall", 5: "no device", 6: "overflow"}
 
 
@@ -221,6 +221,22 @@ class _Slot:
 Consumer = Callable[[np.ndarray, np.ndarray, np.ndarray, int], None]
 
 
+def _submit_error(rc: int, endpoint: int, packet_size: int, *, first: bool) -> KinectError:
+    """The typed error of a failed first submission of a stream's transfers."""
+    if rc == ERROR_NO_DEVICE:
+        return DeviceGoneError(f"the Kinect is gone: submitting on endpoint {endpoint:#04x} failed")
+    if first and rc in (ERROR_IO, ERROR_NO_MEM):
+        # usbfs turns EHCI's -ENOSPC (periodic schedule full) into LIBUSB_ERROR_IO, and the kernel
+        # running out of schedule memory into LIBUSB_ERROR_NO_MEM. (xHCI reserves bandwidth earlier, when
+        # the configuration is set; there a controller that is full leaves the device unconfigured.)
+        return UsbBandwidthError(
+            f"the USB host controller refused {packet_size} bytes per microframe of isochronous bandwidth for "
+            f"endpoint {endpoint:#04x} (libusb error {rc}): another Kinect or camera on the same controller "
+            "is probably using it. Plug this Kinect into a port of another USB controller (`lsusb -t` shows "
+            "which ports share one), or stream fewer streams.", code=rc)
+    return TransferError(f"submitting an isochronous transfer on endpoint {endpoint:#04x} failed ({rc})", code=rc)
+
+
 class IsoStream:
     """Isochronous IN transfers kept in flight on one endpoint, feeding a consumer in packet order.
 
@@ -279,12 +295,10 @@ class IsoStream:
             for _ in range(self.transfers):
                 self._slots_add()
             with self._lock:
-                for slot in self._slots.values():
+                for index, slot in enumerate(self._slots.values()):
                     rc = self._lib.libusb_submit_transfer(slot.address)
                     if rc != 0:
-                        raise (DeviceGoneError if rc == ERROR_NO_DEVICE else TransferError)(
-                            f"submitting an isochronous transfer on endpoint {self.endpoint:#04x} failed ({rc})"
-                        )
+                        raise _submit_error(rc, self.endpoint, self.packet_size, first=index == 0)
                     slot.in_flight = True
         except BaseException:
             self.stop()

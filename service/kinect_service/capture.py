@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -87,6 +88,7 @@ class Capture:
 
     RETRY_S = 1.0
     STALL_S = 3.0  # a stream delivering nothing this long is restarted with the device
+    BANDWIDTH_RETRY_S = 5.0  # a stream the USB controller refused is tried again this often
 
     def __init__(
         self,
@@ -116,6 +118,7 @@ class Capture:
         self._thread: threading.Thread | None = None
         self._first_open = threading.Event()
         self.last_error: str | None = None
+        self.refused: dict[str, str] = {}  # stream -> why the USB controller refused it
         self.sessions = 0
 
     # --- lifecycle ---------------------------------------------------------------------------------
@@ -205,24 +208,45 @@ class Capture:
                 log.warning("starting the streams failed: %s", err)
                 self._stop_streams()
                 return
-            self._set_state("streaming")
+            if self._streams:
+                self._set_state("streaming")
+            retry_at = time.monotonic() + self.BANDWIDTH_RETRY_S
             while not (self._stop.is_set() or self._restart.is_set() or self._gone.is_set()):
                 self._restart.wait(0.2)
+                if self.refused and time.monotonic() >= retry_at:  # bandwidth may have been freed
+                    retry_at = time.monotonic() + self.BANDWIDTH_RETRY_S
+                    try:
+                        self._start_streams(device)
+                    except _WAIT_ERRORS as err:
+                        log.warning("starting the streams failed: %s", err)
+                        break
+                    if self._streams:
+                        self._set_state("streaming")
             self._stop_streams()
             if self._gone.is_set():
                 return
 
     def _start_streams(self, device: kd.KinectDevice) -> None:
+        """Start every wanted stream not running yet; one the USB controller has no bandwidth for is
+        left out (in ``refused``, retried every BANDWIDTH_RETRY_S) while the others run."""
         wanted = {"depth": True, "ir": self.ir}
         for name, on in wanted.items():
-            if not on:
+            if not on or name in self._streams:
                 continue
-            stream = device.start_depth(self.depth_mode) if name == "depth" else device.start_ir()
+            try:
+                stream = device.start_depth(self.depth_mode) if name == "depth" else device.start_ir()
+            except kd.UsbBandwidthError as err:
+                if self.refused.get(name) != str(err):
+                    log.error("%s stream: %s", name, err)
+                self.refused[name] = str(err)
+                continue
+            self.refused.pop(name, None)
             self._streams[name] = stream
             self._sessions[name].begin()
             threading.Thread(target=self._read, args=(name, stream), name=f"kinect-read-{name}", daemon=True).start()
 
     def _stop_streams(self) -> None:
+        self.refused.clear()
         for name, stream in list(self._streams.items()):
             st = stream.stats
             totals = self._sessions[name].totals

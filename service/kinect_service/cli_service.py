@@ -56,7 +56,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
             fps = status["fps"]
             print(f"{status['state']}: depth {fps['depth']:.1f} fps, ir {fps['ir']:.1f} fps, workers {status['workers']}, "
                   f"dropped {status['frames_dropped']['depth']}/{status['frames_dropped']['ir']}, "
-                  f"published {service.published['depth']}, unclaimed {service.unclaimed}", flush=True)
+                  f"published {service.published['depth']}, unclaimed {service.unclaimed}"
+                  + "".join(f"; {name} refused: {why}" for name, why in status.get("errors", {}).items()), flush=True)
     finally:
         service.stop()
     return 0
@@ -132,7 +133,8 @@ def _status_line(key: str, value: dict[str, Any]) -> str:
         return (f"kinect {parts[1]} ({value.get('model')}): {value.get('state')}, depth {fps.get('depth', 0):.1f} fps, "
                 f"ir {fps.get('ir', 0):.1f} fps, dropped {dropped.get('depth', 0)}/{dropped.get('ir', 0)}, "
                 f"codec {value.get('codec', {}).get('depth')}, workers {value.get('workers')}, "
-                f"tilt {'-' if angle is None else f'{angle:+.1f}'}, up {value.get('uptime_s', 0):.0f} s")
+                f"tilt {'-' if angle is None else f'{angle:+.1f}'}, up {value.get('uptime_s', 0):.0f} s"
+                + "".join(f"\n  {name} refused: {why}" for name, why in (value.get("errors") or {}).items()))
     return (f"  worker {parts[3]}/{parts[4]} on {parts[1]}: {value.get('frames')} frames, "
             f"mean {value.get('mean_ms')} ms, p99 {value.get('p99_ms')} ms, decode errors {value.get('decode_errors')}")
 

@@ -375,7 +375,8 @@ class Service:
             "codec": dict(self.codecs),
             "workers": len(self._workers),
             "uptime_s": round(time.monotonic() - self._started, 3),
-            # beyond the fixed schema: the work path's counters
+            # beyond the fixed schema: streams the USB controller has no bandwidth for, the work path's counters
+            "errors": dict(self.capture.refused),
             "work": {"waiting": self.work.waiting(), "answered": self.work.answered, "unclaimed": self.unclaimed,
                      "expired": self.work.expired},
         }

@@ -270,3 +270,29 @@ def test_serve_waits_for_a_kinect_that_is_not_there_and_stops_cleanly_on_a_signa
         session.close()
         procs[0].popen.send_signal(getattr(signals, sig))
         assert procs[0].popen.wait(15) == 0, procs[0].output
+
+
+def test_a_stream_the_usb_controller_has_no_bandwidth_for_is_reported_and_the_others_stream():
+    endpoint = free_endpoint()
+    # 3000 of the controller's 6000 bytes per microframe are held by something else: depth fits, IR not
+    with processes() as started:
+        started.append(serve(endpoint, "emu://pattern?usb_used=3000", "--ir"))
+        session = client(endpoint)
+        try:
+            keys = wait_for_service(session)
+            status = Collector(session, keys.status)
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                values = [v for v in status.values() if v.get("fps", {}).get("depth", 0) > 5]
+                if values:
+                    break
+                time.sleep(0.2)
+            assert values, started[0].output
+            last = values[-1]
+            assert last["state"] == "streaming" and last["fps"]["ir"] == 0.0
+            assert "bandwidth" in last["errors"]["ir"] and "another USB controller" in last["errors"]["ir"]
+            assert "depth" not in last["errors"]
+            status.close()
+        finally:
+            session.close()
+        assert any("ir refused:" in line for line in started[0].lines)

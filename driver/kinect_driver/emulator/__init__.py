@@ -9,6 +9,7 @@ independent implementation of ``reference/kinect-v1-usb.md``: nothing here impor
         dev = usb.core.find(idVendor=0x045E, idProduct=0x02AE, backend=emu.backend)
 """
 
+from .controller import HostController
 from .emulator import Emulator, frame_for
 from .faults import Faults
 from .history import SentFrame
@@ -17,5 +18,5 @@ from .scene import SceneError
 from .scenes import BUILTIN_SCENES, Scene, SensorState, Truth, TruthObject
 from .url import parse_url
 
-__all__ = ["BUILTIN_SCENES", "T0", "Emulator", "Faults", "Scene", "SceneError", "SensorState", "SentFrame", "Truth",
+__all__ = ["BUILTIN_SCENES", "T0", "Emulator", "Faults", "HostController", "Scene", "SceneError", "SensorState", "SentFrame", "Truth",
            "TruthObject", "frame_for", "frame_index", "parse_url", "timestamp"]

@@ -78,7 +78,7 @@ class EmuBackend(usb.backend.IBackend):
         self._handles: dict[int, Handle] = {}
         self._lock = threading.Lock()
         self.ctx = EventContext()
-        self.iso_lib = IsoLib(self.ctx, self._resolve)
+        self.iso_lib = IsoLib(self.ctx, self._resolve, emulator.controller)
         if firmware is not None:
             self.firmware_image = firmware
 

@@ -18,6 +18,7 @@ from .backend import EmuBackend
 from .bus import Bus, UsbDevice, UsbFail
 from .camera import CameraFunction
 from .constants import LIBUSB_ERROR_PIPE, MODELS
+from .controller import HostController
 from .depthmodel import RAW_NONE_10, RAW_NONE_11, Calibration
 from .descriptors import audio_spec, camera_spec, hub_spec, motor_spec
 from .faults import Faults
@@ -114,6 +115,9 @@ class Emulator:
         access: "ok", or "denied" to make opening any device fail with EACCES (no udev rules).
         provide_firmware: offer ``backend.firmware_image``.
         scene_params: parameters of the scene (replay: ``dir``, ``scale``).
+        controller: the USB host controller it is plugged into; give several emulators the same
+            :class:`HostController` to put them on one controller (a second Kinect then gets only one
+            stream's worth of isochronous bandwidth). Default: a controller of its own.
 
     Raises:
         ValueError: an argument out of range, an unknown scene or model; a bad scene file raises
@@ -122,7 +126,8 @@ class Emulator:
 
     def __init__(self, scene: str | Scene = "pattern", seed: int = 1, model: str = "1414", pace: str = "unpaced",
                  faults: Faults | None = None, *, kernel_driver: bool = True, access: str = "ok",
-                 provide_firmware: bool = True, scene_params: Mapping[str, Any] | None = None) -> None:
+                 provide_firmware: bool = True, scene_params: Mapping[str, Any] | None = None,
+                 controller: HostController | None = None) -> None:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
         if model not in MODELS:
@@ -159,6 +164,9 @@ class Emulator:
         initial = self._scene.initial_sensor
         self._servo = Servo(seed, alt_led=model != "1414", angle_deg=initial.tilt_deg)
         self._robot_pose = tuple(float(v) for v in initial.robot_pose)
+        if controller is not None and not isinstance(controller, HostController):
+            raise ValueError(f"controller must be a HostController, got {type(controller).__name__}")
+        self.controller = controller if controller is not None else HostController()
         self.backend = EmuBackend(self, access, synthetic_firmware() if provide_firmware else None)
         self._wire = Wire(pace=pace, faults=faults, render=self._render, history=self._history, ctx=self.backend.ctx,
                           sensor=self.sensor_state)

@@ -21,9 +21,11 @@ import numpy as np
 from .constants import (
     LIBUSB_ERROR_BUSY,
     LIBUSB_ERROR_INVALID_PARAM,
+    LIBUSB_ERROR_IO,
     LIBUSB_ERROR_NOT_FOUND,
     TRANSFER_TYPE_ISOCHRONOUS,
 )
+from .controller import HostController
 
 
 class IsoPacketDescriptor(ctypes.Structure):
@@ -191,9 +193,11 @@ class IsoLib:
     a caller may set ``argtypes``/``restype`` on them as on a CDLL without effect.
     """
 
-    def __init__(self, ctx: EventContext, resolve: Resolver) -> None:
+    def __init__(self, ctx: EventContext, resolve: Resolver, controller: HostController | None = None) -> None:
         self.ctx = ctx
         self._resolve = resolve
+        self.controller = controller if controller is not None else HostController()
+        self._in_flight: dict[int, int] = {}  # endpoint -> transfers queued (its bandwidth is held while > 0)
         self._transfers: dict[int, Transfer] = {}
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
@@ -272,8 +276,24 @@ class IsoLib:
             return code
         if int(lengths.max()) > max_packet:
             return LIBUSB_ERROR_INVALID_PARAM
+        with self._lock:
+            # as EHCI: the URB that would overcommit the periodic schedule is refused (-ENOSPC),
+            # which libusb's Linux backend reports as LIBUSB_ERROR_IO
+            if not self._in_flight.get(t.endpoint) and not self.controller.reserve((id(self), t.endpoint), max_packet):
+                return LIBUSB_ERROR_IO
+            self._in_flight[t.endpoint] = self._in_flight.get(t.endpoint, 0) + 1
         t.wire = wire
-        return wire.enqueue(t)
+        code = wire.enqueue(t)
+        if code:
+            self._returned(t.endpoint)
+        return code
+
+    def _returned(self, endpoint: int) -> None:
+        with self._lock:
+            left = self._in_flight.get(endpoint, 0) - 1
+            self._in_flight[endpoint] = max(left, 0)
+            if left <= 0:
+                self.controller.release((id(self), endpoint))
 
     def _run_callback(self, t: Transfer, status: int) -> None:
         s = t.struct
@@ -285,6 +305,7 @@ class IsoLib:
         s.actual_length = int(t.desc[:n, 1].sum())
         t.state = IDLE
         t.cancel_status = None
+        self._returned(t.endpoint)
         address = s.callback
         if not address:
             return

@@ -5,7 +5,8 @@
 a built-in name (``pattern``, ``replay``, ``empty_room``, ``walk``, ``crossing``, ``chase``) or a scene
 file path (``emu:///abs/scene.json``).
 Defaults are the constructor's, except ``pace``, which is ``realtime`` for URLs. Also accepted:
-``kernel_driver`` (0/1), ``access`` (ok/denied), ``provide_firmware`` (0/1). Unknown or repeated
+``kernel_driver`` (0/1), ``access`` (ok/denied), ``provide_firmware`` (0/1), ``usb_used`` (bytes per
+microframe of the USB controller's periodic bandwidth other devices already hold; 6000 is all). Unknown or repeated
 parameters and bad values raise ValueError naming the parameter.
 """
 
@@ -17,13 +18,14 @@ from typing import Any
 from urllib.parse import parse_qsl, unquote, urlsplit
 
 from .constants import MODELS
+from .controller import HIGH_SPEED_PERIODIC_BYTES, HostController
 from .faults import Faults
 
 SCENE_PARAMS = {"replay": ("dir", "scale")}
 _FAULT_PARAMS = {"loss": "loss", "duplicate": "duplicate", "reorder": "reorder", "corrupt": "corrupt",
                  "truncate": "truncate", "stall_ms": "stall_ms", "unplug_at_s": "unplug_at_s",
                  "replug_at_s": "replug_at_s", "fault_seed": "seed"}
-_COMMON = ("seed", "model", "pace", "kernel_driver", "access", "provide_firmware")
+_COMMON = ("seed", "model", "pace", "kernel_driver", "access", "provide_firmware", "usb_used")
 
 
 @dataclass(frozen=True)
@@ -38,12 +40,14 @@ class EmulatorUrl:
     kernel_driver: bool = True
     access: str = "ok"
     provide_firmware: bool = True
+    usb_used: int = 0
     scene_params: dict[str, Any] = field(default_factory=dict)
 
     def kwargs(self) -> dict[str, Any]:
         return {"scene": self.scene, "seed": self.seed, "model": self.model, "pace": self.pace,
                 "faults": self.faults, "kernel_driver": self.kernel_driver, "access": self.access,
-                "provide_firmware": self.provide_firmware, "scene_params": dict(self.scene_params)}
+                "provide_firmware": self.provide_firmware, "scene_params": dict(self.scene_params),
+                "controller": HostController(used_elsewhere=self.usb_used)}
 
 
 def _int(name: str, text: str) -> int:
@@ -85,7 +89,7 @@ _PARSERS: dict[str, Callable[[str, str], Any]] = {
     "kernel_driver": _bool, "access": _choice(("ok", "denied")), "provide_firmware": _bool,
     "loss": _float, "duplicate": _float, "reorder": _float, "corrupt": _float, "truncate": _float,
     "stall_ms": _float, "unplug_at_s": _float, "replug_at_s": _float, "fault_seed": _int,
-    "dir": lambda name, text: text, "scale": _float,
+    "dir": lambda name, text: text, "scale": _float, "usb_used": _int,
 }
 
 
@@ -123,4 +127,7 @@ def parse_url(url: str) -> EmulatorUrl:
         raise ValueError(f"emu:// parameter {message}") from None
     scene_params = {k: seen[k] for k in SCENE_PARAMS.get(scene, ()) if k in seen}
     common = {k: seen[k] for k in _COMMON if k in seen}
+    if not 0 <= common.get("usb_used", 0) <= HIGH_SPEED_PERIODIC_BYTES:
+        raise ValueError(f"emu:// parameter 'usb_used' must be in [0, {HIGH_SPEED_PERIODIC_BYTES}] bytes per "
+                         f"microframe, got {common['usb_used']}")
     return EmulatorUrl(scene=scene, faults=faults, scene_params=scene_params, **common)

@@ -307,6 +307,13 @@ class Wire:
                     done.append((t, TRANSFER_NO_DEVICE))
                 ep.queue.clear()
                 ep.events.append(("reset", None, None))
+                # A frame begun but not finished can never arrive whole: fault it now, not when the
+                # wire thread gets round to the reset (history() may be read before that).
+                run = ep.run
+                if run is not None:
+                    for frame in list(run.frames):  # one C-level copy under the GIL
+                        if frame.published and frame.pos < frame.w:
+                            frame.record.faulted = True
             # Completions are queued under the wire's lock, so their order is the wire's order: a
             # transfer that completed before the unplug is delivered before these.
             if done:
