@@ -192,6 +192,51 @@ def cmd_stream(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_laser_scan(args: argparse.Namespace) -> int:
+    """``kinectd laser scan``: stream a Hokuyo (or its emulator) and print one summary line a second."""
+    import laser_driver
+
+    try:
+        return _laser_scan(args)
+    except laser_driver.LaserError as err:
+        print(f"kinectd: error: {err}", file=sys.stderr)
+        return 1
+
+
+def _laser_scan(args: argparse.Namespace) -> int:
+    import laser_driver
+    import numpy as np
+
+    port = f"emu://{args.emulate}" if args.emulate else args.port
+    with laser_driver.open(port) as laser:
+        v, p = laser.version, laser.params
+        print(f"laser {p.model} serial {v.serial} on {laser.port}: {p.amax - p.amin + 1} steps, "
+              f"{p.dmin_mm}-{p.dmax_mm} mm, {p.scan_rpm} rpm; Ctrl-C to stop", flush=True)
+        start = last_print = time.monotonic()
+        count, last = 0, None
+        try:
+            with laser.scans() as stream:
+                while args.duration is None or time.monotonic() - start < args.duration:
+                    last = stream.read()
+                    count += 1
+                    now = time.monotonic()
+                    if now - last_print >= 1.0:
+                        s = laser.stats
+                        valid = last.valid
+                        near = (f"nearest {np.nanmin(last.ranges_m):.2f} m at "
+                                f"{np.degrees(last.angles_rad[np.nanargmin(last.ranges_m)]):+.0f} deg"
+                                if valid.any() else "no valid range")
+                        print(f"{now - start:6.1f} s  {count / (now - last_print):5.1f} scans/s  {len(last)} points, "
+                              f"{100 * valid.mean():.0f}% valid, {near}; dropped {s.scans_dropped} "
+                              f"(checksum {s.checksum_errors}, malformed {s.malformed}), missed {s.scans_missed}",
+                              flush=True)
+                        count, last_print = 0, now
+        except KeyboardInterrupt:
+            pass
+        print(f"stopped after {time.monotonic() - start:.1f} s; {laser.stats.scans} scans")
+    return 0
+
+
 def cmd_udev_rules(args: argparse.Namespace) -> int:
     sys.stdout.write(rules_text())
     return 0
@@ -230,6 +275,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_service_parsers(sub)
     add_view_parser(sub)
+
+    p = sub.add_parser("laser", help="a Hokuyo laser range finder (SCIP 2.0)")
+    laser_sub = p.add_subparsers(dest="laser_command", required=True, metavar="COMMAND")
+    q = laser_sub.add_parser("scan", help="stream scans, printing a summary line per second")
+    group = q.add_mutually_exclusive_group()
+    group.add_argument("--port", metavar="P", help="serial port or pyserial URL (default: the first Hokuyo found)")
+    group.add_argument("--emulate", metavar="SCENE", help="an emulated laser in SCENE (laser_room, walk, ...; "
+                       "or SCENE?seed=1&corrupt=0.01&...)")
+    q.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    q.set_defaults(func=cmd_laser_scan)
 
     p = sub.add_parser("udev-rules", help="print udev rules that let a normal user open the devices")
     p.set_defaults(func=cmd_udev_rules)

@@ -89,6 +89,22 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- tracker ---------------------------------------------------------------------------------------
+def cmd_tracker(args: argparse.Namespace) -> int:
+    from .eval import parse_overrides
+    from .perception import TrackingParams
+    from .tracker import TrackerOptions, run_tracker
+
+    _setup_logging(args.verbose)
+    options = TrackerOptions(serial=args.serial, input=args.input, max_wait_s=args.reorder_ms / 1000.0,
+                             params=TrackingParams.from_mapping(parse_overrides(args.track, "track")),
+                             zenoh=ZenohOptions.from_args(args))
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    run_tracker(options, stop)
+    return 0
+
+
 # --- status ----------------------------------------------------------------------------------------
 def cmd_status(args: argparse.Namespace) -> int:
     session = open_client(ZenohOptions.from_args(args), wait=args.wait, what="kinectd status")
@@ -183,7 +199,8 @@ def control_via_service(args: argparse.Namespace, verb: str, request: dict[str, 
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run
 
-    return run(args.emulate, args.duration, args.workers, args.worker_kind)
+    return run(args.emulate, args.duration, args.workers, args.worker_kind,
+               view_port=None if args.no_view else args.view_port, ir=args.ir, view_bind=args.view_bind)
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -193,6 +210,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2, metavar="N", help="how many workers (default 2)")
     p.add_argument("--worker-kind", default="clusters", choices=["clusters", "sleep"],
                    help="clusters (with the tracker) or sleep (the distribution alone)")
+    p.add_argument("--ir", action="store_true", help="stream IR too (for the viewer's IR switch)")
+    p.add_argument("--view-port", type=int, default=8080, metavar="P", help="the viewer's port (default 8080; 0: any)")
+    p.add_argument("--view-bind", default="127.0.0.1", metavar="ADDR",
+                   help="the viewer's address (default 127.0.0.1; 0.0.0.0 to open it from a phone)")
+    p.add_argument("--no-view", action="store_true", help="do not start the browser viewer")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("serve", help="serve a Kinect on Zenoh: frames, work for workers, status, control")
@@ -210,7 +232,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("worker", help="a remote worker: take frames from the service, publish results")
-    p.add_argument("kind", choices=["sleep"])  # "clusters" arrives with the perception
+    p.add_argument("kind", choices=["sleep", "clusters"])
     p.add_argument("--serial", metavar="S", help="the service's device serial (default: the only one)")
     p.add_argument("--group", metavar="G", help="worker group (default: the kind)")
     p.add_argument("--id", metavar="I", help="worker id (default: hostname-pid)")
@@ -219,6 +241,21 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--verbose", action="store_true")
     add_zenoh_arguments(p)
     p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("tracker", help="track the clusters of a worker group: publish tracks and the target")
+    p.add_argument("--serial", metavar="S", help="the service's device serial (default: the only one)")
+    p.add_argument("--input", default="clusters", metavar="GROUP", help="the worker group to track (default clusters)")
+    p.add_argument("--reorder-ms", type=float, default=150.0, metavar="MS",
+                   help="longest wait for a missing frame's result before moving on (default 150)")
+    p.add_argument("--track", action="append", metavar="NAME=VALUE", help="a tracking parameter (repeatable)")
+    p.add_argument("--verbose", action="store_true")
+    add_zenoh_arguments(p)
+    p.set_defaults(func=cmd_tracker)
+
+    p = sub.add_parser("eval", help="score detection and tracking: emulated scenes against their ground truth, real frames")
+    from .eval import add_arguments as add_eval_arguments
+
+    add_eval_arguments(p)
 
     p = sub.add_parser("status", help="the live status of every service and worker")
     p.add_argument("--watch", action="store_true", help="keep printing")

@@ -1,10 +1,10 @@
 """``kinectd demo``: the whole pipeline on one machine, on loopback, with one live status line.
 
-``kinectd serve`` on an emulated Kinect walking the ``chase`` scene, two ``kinectd worker clusters``
-and ``kinectd tracker``, each its own process, exactly as they would run on a robot and two PCs. The
-demo itself is a client that watches: frame rate, each worker's share, the end-to-end latency (a
-frame's capture host time → its worker's receipt, same clock on one machine) and the target.
-Ctrl-C (or ``--duration``) stops everything cleanly.
+``kinectd serve`` on an emulated Kinect walking the ``chase`` scene, two ``kinectd worker clusters``,
+``kinectd tracker`` and ``kinectd view`` (its URL is printed), each its own process, exactly as they
+would run on a robot and two PCs. The demo itself is a client that watches: frame rate, each worker's
+share, the end-to-end latency (a frame's capture host time → its worker's receipt, same clock on one
+machine) and the target. Ctrl-C (or ``--duration``) stops everything cleanly.
 """
 
 from __future__ import annotations
@@ -36,8 +36,11 @@ def _free_endpoint() -> str:
 
 class Demo:
     def __init__(self, scene: str = "chase", workers: int = 2, worker_kind: str = "clusters",
-                 endpoint: str | None = None, seed: int = 1) -> None:
+                 endpoint: str | None = None, seed: int = 1, view_port: int | None = 8080, ir: bool = False,
+                 view_bind: str = "127.0.0.1") -> None:
         self.scene, self.workers, self.worker_kind, self.seed = scene, workers, worker_kind, seed
+        self.view_port, self.view_bind, self.ir = view_port, view_bind, ir
+        self.view_url: str | None = None
         self.endpoint = endpoint or _free_endpoint()
         self.procs: list[tuple[str, subprocess.Popen]] = []
         self._latency: deque[float] = deque(maxlen=300)
@@ -46,15 +49,34 @@ class Demo:
         self._status: dict[str, Any] = {}
         self._lock = threading.Lock()
 
-    def _spawn(self, name: str, *args: str) -> None:
-        proc = subprocess.Popen([sys.executable, "-m", "kinect_service.cli", *args], stdout=subprocess.DEVNULL,
+    def _spawn(self, name: str, *args: str, stdout: int = subprocess.DEVNULL) -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, "-m", "kinect_service.cli", *args], stdout=stdout,
                                 stderr=subprocess.PIPE, text=True)
         self.procs.append((name, proc))
+        return proc
+
+    def _start_view(self, timeout: float = 30.0) -> None:
+        """Start ``kinectd view`` and read the URL it prints (it binds before it says so)."""
+        proc = self._spawn("view", "view", "--port", str(self.view_port), "--bind", self.view_bind,
+                           "--connect", self.endpoint, "--wait", str(timeout), stdout=subprocess.PIPE)
+        found: list[str] = []
+        ready = threading.Event()
+
+        def read() -> None:
+            for line in proc.stdout:
+                if not found and "open http" in line:
+                    found.append(line.split("open ", 1)[1].split()[0])
+                    ready.set()
+            ready.set()
+
+        threading.Thread(target=read, name="demo-view-stdout", daemon=True).start()
+        ready.wait(timeout)
+        self.view_url = found[0] if found else None
 
     def start(self) -> Keys:
         ep = self.endpoint
         self._spawn("serve", "serve", "--device", f"emu://{self.scene}?seed={self.seed}", "--listen", ep, "--quiet",
-                    "--status-every", "3600")
+                    "--status-every", "3600", *(["--ir"] if self.ir else []))
         session = open_client(ZenohOptions(connect=(ep,)), wait=30, what="kinectd demo")
         self.session = session
         keys = Keys(find_service(session, None, 30))
@@ -63,6 +85,8 @@ class Demo:
             self._spawn(f"worker {i}", *args)
         if self.worker_kind == "clusters":
             self._spawn("tracker", "tracker", "--connect", ep)
+        if self.view_port is not None:
+            self._start_view()
         self._subs = [
             session.declare_subscriber(keys.results(self.worker_kind), self._on_result),
             session.declare_subscriber(keys.status, self._on_status),
@@ -131,8 +155,9 @@ class Demo:
                 proc.wait(5)
 
 
-def run(scene: str, duration: float | None, workers: int, worker_kind: str) -> int:
-    demo = Demo(scene=scene, workers=workers, worker_kind=worker_kind)
+def run(scene: str, duration: float | None, workers: int, worker_kind: str, view_port: int | None = 8080,
+        ir: bool = False, view_bind: str = "127.0.0.1") -> int:
+    demo = Demo(scene=scene, workers=workers, worker_kind=worker_kind, view_port=view_port, ir=ir, view_bind=view_bind)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -141,6 +166,12 @@ def run(scene: str, duration: float | None, workers: int, worker_kind: str) -> i
     code = 0
     try:
         demo.start()
+        if demo.view_port is not None:
+            if demo.view_url:
+                print(f"kinectd demo: the viewer is at {demo.view_url} — open it in a browser", flush=True)
+            else:
+                print("kinectd demo: the viewer did not start (is the port taken? try --view-port 0)",
+                      file=sys.stderr, flush=True)
         started = time.monotonic()
         while not stop.wait(1.0):
             problem = demo.failed()

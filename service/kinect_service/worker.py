@@ -6,11 +6,13 @@ worker took. The worker decodes it, calls a pure ``process(frame) -> dict`` (fro
 :mod:`kinect_service.perception`, or :class:`SleepProcessor` for the distribution tests), publishes the
 result on ``kinect/<dev>/<group>`` with the frame's seq and timestamps, holds the liveliness token
 ``kinect/<dev>/workers/<group>/<id>``, and publishes its own status once a second. A corrupt payload
-is counted and skipped, never a crash.
+is counted and skipped, never a crash. A process that needs the device's calibration (one with
+``set_calibration``, as the clusters worker's) is given ``kinect/<dev>/calibration`` before any frame.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
@@ -137,6 +139,8 @@ class Worker:
         self.session = open_client(self.options.zenoh, what=f"worker {self.name}")
         try:
             self.keys = Keys(find_service(self.session, self.options.serial, None))
+            if not self._provide_calibration():
+                return
             token = self.session.liveliness().declare_token(self.keys.worker_alive(self.options.group, self.options.worker_id))
             results = self.session.declare_publisher(self.keys.results(self.options.group),
                                                      congestion_control=zenoh.CongestionControl.BLOCK)
@@ -162,6 +166,25 @@ class Worker:
             token.undeclare()
         finally:
             self.session.close()
+
+    def _provide_calibration(self) -> bool:
+        """A process that converts depth (it has ``set_calibration``) gets the device's calibration
+        (``kinect/<dev>/calibration``) before any frame, asked for until the service has a device
+        open. False if stopped first."""
+        setter = getattr(self.process, "set_calibration", None)
+        if setter is None:
+            return True
+        logged = False
+        while not self._stop.is_set():
+            for reply in self.session.get(self.keys.calibration, timeout=2.0):
+                if reply.ok is not None:
+                    setter(json.loads(reply.ok.payload.to_bytes()))
+                    return True
+            if not logged:
+                log.warning("worker %s: waiting for the calibration of Kinect %s", self.name, self.keys.serial)
+                logged = True
+            self._stop.wait(0.5)
+        return False
 
     def _handle(self, data: bytes, results: Any) -> None:
         received_ns = time.time_ns()

@@ -309,6 +309,9 @@ class Viewer:
         if kind == "stream" and message.get("stream") in ("depth", "ir"):
             client.stream = message["stream"]
             self._new_frame.set()
+            if self.arrival(client.stream) == 0:
+                hint = " (serve --ir; kinectd demo --ir)" if client.stream == "ir" else ""
+                await client.send_json({"type": "notice", "text": f"no {client.stream} frames from the service yet{hint}"})
         elif kind == "select":
             u, v = message.get("pixel", [None, None])
             if isinstance(u, int | float) and isinstance(v, int | float):

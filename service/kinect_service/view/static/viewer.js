@@ -82,6 +82,9 @@ function draw() {
     else box(t.bbox, "rgb(255,255,255)", 2, `#${t.id}`);
   }
   stats.drawn += 1;
+  if (!stats.lastMeta || stats.lastMeta.stream !== meta.stream) {
+    if ($("error").textContent.startsWith("no ")) $("error").textContent = "";
+  }
   stats.lastMeta = meta;
   const latency = Date.now() - meta.t_send_ms;
   stats.latencies.push(latency);
@@ -120,7 +123,8 @@ function showStatus(meta) {
   for (const [name, w] of Object.entries(all).sort()) {
     const share = total ? `${Math.round((100 * w.frames) / total)} %` : "-";
     const lat = meta.latency_ms && meta.latency_ms[name] !== undefined ? `${meta.latency_ms[name]} ms` : "-";
-    row(workers, [name, `${share} of frames, ${w.mean_ms} ms each, latency ${lat}`]);
+    const each = typeof w.mean_ms === "number" ? `${w.mean_ms.toFixed(1)} ms each` : "-";
+    row(workers, [name, `${share} of frames, ${each}, latency ${lat}`]);
   }
   const viewer = $("viewer"); viewer.textContent = "";
   const sorted = [...stats.latencies].sort((a, b) => a - b);
@@ -135,6 +139,8 @@ function onReply(reply) {
     stats.selected = reply;
     const r = reply.reply || {};
     $("error").textContent = reply.ok ? "" : `tracker: ${r.error || "no answer"}`;
+  } else if (reply.type === "notice") {
+    $("error").textContent = reply.text;
   } else if (reply.type === "control_reply") {
     const r = reply.reply || {};
     $("error").textContent = reply.ok ? "" : `${reply.verb}: ${r.error}`;

@@ -1,0 +1,404 @@
+"""Ramey et al.'s 3-D cluster detection with 2-D image processing on the depth map (seed 003).
+
+The pipeline, per frame (all whole-array numpy/OpenCV):
+
+1. **remap** the metres to bytes, ``b = 1 + round((z − lo)·α)`` with α = 254 / (hi − lo) bytes per
+   metre over the frame's valid min..max, 0 = no reading;
+2. **holes** filled by directional propagation (each hole takes its row's nearest valid byte to the
+   left, at the left border the nearest to the right), so Canny sees no fake 0-valued pits:
+   :func:`propagate_bytes`, the same result as :func:`depth_codecs.holes.propagate` (tested equal) in
+   a third of the time on bytes;
+3. **Canny** whose thresholds are *depth jumps in metres*: a step of J metres between neighbours is a
+   Sobel response of 4·α·J, so the byte thresholds are 4·α·``edge_low_m`` and 4·α·``edge_high_m``
+   and the same physical edge is found whatever the frame's depth range (the paper keeps α × threshold
+   constant for the same reason);
+4. the edge image **inverted** (edges = 0) and a 3×3 **min filter** (the paper's "erosion") to
+   thicken the edges and close small gaps;
+5. the **minimum with the remapped image** (holes = 0), thresholded > 0: foreground is neither edge
+   nor no-reading;
+6. **connected components** with their boxes (OpenCV), and components below ``min_area`` dropped.
+
+Each cluster carries its box ``[x0, y0, x1, y1]`` (x1, y1 exclusive), pixel area, pixel centroid, the
+3-D centroid in metres (mean of its back-projected points; every cluster pixel has a reading by
+construction) and its mask scaled to 32×32 for the tracker's shape comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "MASK_SIZE",
+    "SOBEL_STEP_GAIN",
+    "Cluster",
+    "Detection",
+    "DetectionParams",
+    "Intrinsics",
+    "detect",
+    "horizontal_surfaces",
+    "mask32",
+    "propagate_bytes",
+]
+
+MASK_SIZE = 32
+#: a step of h between two neighbouring pixels gives a 3×3 Sobel response of 4·h (kernel rows 1, 2, 1)
+SOBEL_STEP_GAIN = 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class Intrinsics:
+    """Pinhole intrinsics of the depth image, pixels (the driver's ``Calibration.intrinsics``)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @classmethod
+    def from_calibration(cls, calibration: Any) -> Intrinsics:
+        """From a ``kinect_driver`` Calibration, its ``intrinsics``, or the JSON dict the service answers."""
+        k = calibration.get("intrinsics", calibration) if isinstance(calibration, dict) else \
+            getattr(calibration, "intrinsics", calibration)
+        get = k.get if isinstance(k, dict) else lambda name: getattr(k, name)
+        return cls(float(get("fx")), float(get("fy")), float(get("cx")), float(get("cy")))
+
+
+@dataclass(frozen=True, slots=True)
+class DetectionParams:
+    """Detection parameters; :meth:`from_mapping` refuses unknown keys.
+
+    Attributes:
+        edge_low_m, edge_high_m: Canny's hysteresis thresholds as depth jumps between neighbouring
+            pixels, metres.
+        thicken: side of the min filter that thickens the edges (odd, ≥ 1; 1 = none). The paper: 3.
+        min_area: clusters with fewer pixels are dropped.
+        connectivity: 4 or 8 for the connected components.
+        floor_deg: beyond the paper: pixels whose surface normal is within this many degrees of the
+            vertical (floors, table tops) are background, like no-reading pixels; None = off (the
+            paper's pipeline exactly).
+        tilt_deg: the camera's pitch (positive up) for the vertical of ``floor_deg``.
+        merge_m: beyond the paper: components that face each other across an edge (within
+            ``merge_px``) and whose depths along their shared border differ by less than this
+            are one cluster (limbs cut off by a smaller depth step); None = off.
+        merge_px: how close (pixels, a square window's half side) two components must come.
+        merge_min_area: components smaller than this take no part in merging.
+    """
+
+    edge_low_m: float = 0.05
+    edge_high_m: float = 0.12
+    thicken: int = 3
+    min_area: int = 400
+    connectivity: int = 4
+    floor_deg: float | None = 25.0
+    tilt_deg: float = 0.0
+    merge_m: float | None = None
+    merge_px: int = 4
+    merge_min_area: int = 50
+
+    def __post_init__(self) -> None:
+        for name in ("edge_low_m", "edge_high_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 100:
+                raise ValueError(f"{name} must be a number of metres in (0, 100), got {value!r}")
+        if self.edge_low_m > self.edge_high_m:
+            raise ValueError(f"edge_low_m ({self.edge_low_m}) must be <= edge_high_m ({self.edge_high_m})")
+        if not isinstance(self.thicken, int) or self.thicken < 1 or self.thicken % 2 == 0:
+            raise ValueError(f"thicken must be an odd integer >= 1, got {self.thicken!r}")
+        if not isinstance(self.min_area, int) or self.min_area < 1:
+            raise ValueError(f"min_area must be an integer >= 1, got {self.min_area!r}")
+        if self.connectivity not in (4, 8):
+            raise ValueError(f"connectivity must be 4 or 8, got {self.connectivity!r}")
+        if self.floor_deg is not None and (isinstance(self.floor_deg, bool) or not isinstance(self.floor_deg, int | float)
+                                           or not 0 < self.floor_deg < 90):
+            raise ValueError(f"floor_deg must be None or degrees in (0, 90), got {self.floor_deg!r}")
+        if self.merge_m is not None and (isinstance(self.merge_m, bool) or not isinstance(self.merge_m, int | float)
+                                         or not 0 < self.merge_m < 100):
+            raise ValueError(f"merge_m must be None or metres in (0, 100), got {self.merge_m!r}")
+        if not isinstance(self.merge_px, int) or not 1 <= self.merge_px <= 32:
+            raise ValueError(f"merge_px must be an integer in 1..32, got {self.merge_px!r}")
+        if not isinstance(self.merge_min_area, int) or self.merge_min_area < 1:
+            raise ValueError(f"merge_min_area must be an integer >= 1, got {self.merge_min_area!r}")
+        if isinstance(self.tilt_deg, bool) or not isinstance(self.tilt_deg, int | float) or not -90 < self.tilt_deg < 90:
+            raise ValueError(f"tilt_deg must be degrees in (-90, 90), got {self.tilt_deg!r}")
+
+    @classmethod
+    def from_mapping(cls, mapping: dict[str, Any]) -> DetectionParams:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ValueError(f"unknown detection parameters {unknown}; known: {sorted(known)}")
+        return cls(**mapping)
+
+
+@dataclass(frozen=True, slots=True)
+class Cluster:
+    """One connected component. ``label`` is its value in :attr:`Detection.labels`."""
+
+    bbox: tuple[int, int, int, int]
+    area: int
+    centroid_px: tuple[float, float]
+    centroid_m: tuple[float, float, float]
+    mask32: np.ndarray = field(repr=False)
+    label: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """The clusters of one frame. ``labels`` (H×W int32) is the connected-component image: a
+    cluster's pixels hold its ``label``; 0 is edges and no-reading pixels, and components too small
+    to be clusters keep labels of their own.
+
+    ``lo``, ``hi`` (metres) and ``alpha`` (bytes per metre) are the frame's remap; ``stages`` holds the
+    intermediate images (remapped, filled, edges, foreground) when asked for.
+    """
+
+    clusters: list[Cluster]
+    labels: np.ndarray = field(repr=False)
+    lo: float
+    hi: float
+    alpha: float
+    stages: dict[str, np.ndarray] | None = field(default=None, repr=False)
+
+
+def mask32(component: np.ndarray) -> np.ndarray:
+    """A component's box-cropped boolean mask scaled to 32×32 (area average, ≥ half covered).
+
+    Never empty for a non-empty component: a thin one keeps at least its best-covered cell.
+    """
+    src = component.view(np.uint8) * np.uint8(255) if component.dtype == bool else component
+    small = cv2.resize(src, (MASK_SIZE, MASK_SIZE), interpolation=cv2.INTER_AREA)
+    out = small >= 128
+    if not out.any() and small.any():
+        out.flat[int(np.argmax(small))] = True
+    return out
+
+
+def _remap(metres: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Bytes 1..255 over the frame's valid [lo, hi], 0 = no reading; returns (bytes, lo, hi, alpha)."""
+    valid = np.isfinite(metres).view(np.uint8)
+    if not valid.any():
+        return np.zeros(metres.shape, np.uint8), 0.0, 0.0, 0.0
+    lo, hi, _, _ = cv2.minMaxLoc(metres, mask=valid)
+    alpha = 254.0 / (hi - lo) if hi > lo else 0.0
+    # 1 + round((z − lo)·α), saturated to 0..255; the no-reading pixels are zeroed after
+    remapped = cv2.convertScaleAbs(metres, alpha=alpha, beta=1.0 - lo * alpha)
+    remapped *= valid
+    return remapped, float(lo), float(hi), alpha
+
+
+def propagate_bytes(image: np.ndarray) -> np.ndarray:
+    """Ramey's directional propagation on a uint8 image whose 0 pixels are holes.
+
+    Each hole takes its row's nearest non-zero value to the left; holes before a row's first value
+    take the nearest to the right; rows without a value stay 0. The same result as
+    ``depth_codecs.holes.propagate(image, hole=0)``, computed as a running maximum of
+    ``(column + 1)·256 + value`` keys (holes key 0), so no gather is needed.
+    """
+    if image.dtype != np.uint8 or image.ndim != 2:
+        raise ValueError(f"expected a 2-D uint8 image, got {image.dtype} of shape {image.shape}")
+    columns = _column_keys(image.shape[1])
+    key = columns + image
+    key *= image != 0
+    np.maximum.accumulate(key, axis=1, out=key)
+    out = (key & 0xFF).astype(np.uint8)
+    lead = np.flatnonzero(image[:, 0] == 0)  # rows that start with a hole
+    if lead.size:
+        flipped = image[lead, ::-1]
+        right = columns + flipped
+        right *= flipped != 0
+        np.maximum.accumulate(right, axis=1, out=right)
+        rows = out[lead]
+        before = key[lead] == 0
+        rows[before] = (right[:, ::-1] & 0xFF)[before]
+        out[lead] = rows
+    return out
+
+
+_COLUMN_KEYS: dict[int, np.ndarray] = {}
+
+
+def _column_keys(width: int) -> np.ndarray:
+    keys = _COLUMN_KEYS.get(width)
+    if keys is None:
+        keys = _COLUMN_KEYS[width] = np.arange(1, width + 1, dtype=np.int32) * 256
+    return keys
+
+
+def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams | None = None, *,
+           keep_stages: bool = False) -> Detection:
+    """The clusters of one depth frame.
+
+    Args:
+        metres: H×W float32 depth in metres, NaN (or ±inf) = no reading.
+        intrinsics: for the clusters' 3-D centroids.
+        params: the detection parameters (defaults: :class:`DetectionParams`).
+        keep_stages: also return the intermediate images (for overlays and debugging).
+
+    Raises:
+        ValueError: not a 2-D float array.
+    """
+    params = params or DetectionParams()
+    if metres.ndim != 2 or metres.dtype.kind != "f":
+        raise ValueError(f"metres must be a 2-D float array, got {metres.dtype} of shape {metres.shape}")
+    metres = np.asarray(metres, dtype=np.float32)
+    remapped, lo, hi, alpha = _remap(metres)
+    filled = propagate_bytes(remapped)
+    gain = SOBEL_STEP_GAIN * alpha
+    edges = cv2.Canny(filled, gain * params.edge_low_m, gain * params.edge_high_m, L2gradient=True)
+    kept = cv2.bitwise_not(edges)
+    if params.thicken > 1:
+        kept = cv2.erode(kept, np.ones((params.thicken, params.thicken), np.uint8))
+    foreground = cv2.min(kept, remapped)  # 0 on (thick) edges and on no-reading pixels
+    floor = None
+    if params.floor_deg is not None:
+        floor = horizontal_surfaces(metres, intrinsics, params.floor_deg, params.tilt_deg)
+        foreground[floor] = 0
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
+                                                                   ltype=cv2.CV_32S)
+    if params.merge_m is not None:
+        labels, stats, centroids = _merge(labels, stats, centroids, metres, params)
+    keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= params.min_area)
+    keep = keep[keep > 0]  # component 0 is the background (edges and no-reading pixels)
+    clusters = [_describe(int(k), stats[k], centroids[k], labels, metres, intrinsics) for k in keep]
+    stages = None
+    if keep_stages:
+        stages = {"remapped": remapped, "filled": filled, "edges": edges, "foreground": foreground}
+        if floor is not None:
+            stages["floor"] = floor
+    return Detection(clusters, labels, lo, hi, alpha, stages)
+
+
+def _merge(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, metres: np.ndarray,
+           params: DetectionParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Join components that face each other across an edge at nearly the same depth.
+
+    Two components are neighbours where a pixel of one has a pixel of the other within
+    ``merge_px`` (a square window); along those border pixels each side's mean
+    depth is taken, and the pair is joined when the two means differ by less than ``merge_m``.
+    Returns the labels (a joined group carries its smallest label; the others' stats rows become
+    empty) and the stats and centroids of the groups.
+    """
+    count = len(stats)
+    if count < 3 or count > 65535:  # nothing to join, or too many for 16-bit labels
+        return labels, stats, centroids
+    usable = stats[:, cv2.CC_STAT_AREA] >= params.merge_min_area
+    usable[0] = False
+    lut = np.where(usable, np.arange(count), 0).astype(np.uint16)
+    lab = lut[labels]
+    kernel = np.ones((2 * params.merge_px + 1, 2 * params.merge_px + 1), np.uint8)
+    high = cv2.dilate(lab, kernel)
+    low = cv2.erode(np.where(lab == 0, np.uint16(65535), lab), kernel)
+    inside = lab > 0
+    a_parts, b_parts, z_parts = [], [], []
+    for other in (high, low):
+        border = inside & (other != lab) & (other != 65535)
+        a_parts.append(lab[border].astype(np.int64))
+        b_parts.append(other[border].astype(np.int64))
+        z_parts.append(metres[border])
+    a, b, z = np.concatenate(a_parts), np.concatenate(b_parts), np.concatenate(z_parts).astype(np.float64)
+    if a.size == 0:
+        return labels, stats, centroids
+    keys, inverse = np.unique(a * 65536 + b, return_inverse=True)
+    sums = np.bincount(inverse, z, minlength=keys.size)
+    counts = np.bincount(inverse, minlength=keys.size)
+    side = {int(k): (s / c, c) for k, s, c in zip(keys, sums, counts)}
+    parent = list(range(count))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    joined = False
+    for key, (za, ca) in side.items():
+        i, j = divmod(key, 65536)
+        if i > j:
+            continue
+        zb, cb = side.get(j * 65536 + i, (None, 0))
+        if zb is None or min(ca, cb) < 3 or abs(za - zb) >= params.merge_m:
+            continue
+        ri, rj = root(i), root(j)
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+            joined = True
+    if not joined:
+        return labels, stats, centroids
+    roots = np.array([root(i) for i in range(count)], dtype=np.int32)
+    labels = roots[labels]
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.int64)
+    x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+    x1, y1 = x0 + stats[:, cv2.CC_STAT_WIDTH], y0 + stats[:, cv2.CC_STAT_HEIGHT]
+    out = np.zeros_like(stats)
+    out[:, cv2.CC_STAT_LEFT], out[:, cv2.CC_STAT_TOP] = np.iinfo(np.int32).max, np.iinfo(np.int32).max
+    np.minimum.at(out[:, cv2.CC_STAT_LEFT], roots, x0)
+    np.minimum.at(out[:, cv2.CC_STAT_TOP], roots, y0)
+    right, bottom = np.zeros(count, np.int64), np.zeros(count, np.int64)
+    np.maximum.at(right, roots, x1)
+    np.maximum.at(bottom, roots, y1)
+    total = np.bincount(roots, area, minlength=count)
+    merged_centroids = np.zeros_like(centroids)
+    for axis in (0, 1):
+        merged_centroids[:, axis] = np.bincount(roots, area * centroids[:, axis], minlength=count) / np.maximum(total, 1)
+    has = total > 0
+    out[has, cv2.CC_STAT_WIDTH] = right[has] - out[has, cv2.CC_STAT_LEFT]
+    out[has, cv2.CC_STAT_HEIGHT] = bottom[has] - out[has, cv2.CC_STAT_TOP]
+    out[:, cv2.CC_STAT_AREA] = total
+    out[~has, :] = 0
+    return labels, out, merged_centroids
+
+
+def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: float, tilt_deg: float = 0.0) -> np.ndarray:
+    """True where the surface normal is within ``max_deg`` of the vertical (floors, tops of things).
+
+    With P = z·((u − cx)/fx, (v − cy)/fy, 1) and fx = fy = f, the normal P_u × P_v is proportional
+    to (−f z_u, −f z_v, z_u (u − cx) + z_v (v − cy) + z); z_u, z_v from 5×5 Sobel filters. The
+    vertical in camera coordinates (y down) is (0, −cos t, sin t) for a pitch t. No-reading pixels
+    and their neighbours (NaN gradients) are never horizontal.
+    """
+    h, w = metres.shape
+    f = 0.5 * (intrinsics.fx + intrinsics.fy)
+    zu = cv2.Sobel(metres, cv2.CV_32F, 1, 0, ksize=5, scale=1.0 / 128.0)  # 5×5 Sobel gain for a unit slope
+    zv = cv2.Sobel(metres, cv2.CV_32F, 0, 1, ksize=5, scale=1.0 / 128.0)
+    du = np.arange(w, dtype=np.float32) - np.float32(intrinsics.cx)
+    dv = (np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy))[:, None]
+    nx, ny = zu * np.float32(-f), zv * np.float32(-f)
+    nz = zu * du
+    nz += zv * dv
+    nz += metres
+    t = np.radians(tilt_deg)
+    along = ny * np.float32(-np.cos(t)) + nz * np.float32(np.sin(t))
+    norm2 = nx * nx
+    norm2 += ny * ny
+    norm2 += nz * nz
+    with np.errstate(invalid="ignore"):
+        flat = along * along >= np.float32(np.cos(np.radians(max_deg)) ** 2) * norm2
+    # the 5×5 filters see a mirrored border: the outer two rows and columns copy their inner neighbour
+    flat[:2], flat[-2:] = flat[2], flat[-3]
+    flat[:, :2], flat[:, -2:] = flat[:, 2:3], flat[:, -3:-2]
+    return flat
+
+
+def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
+              intrinsics: Intrinsics) -> Cluster:
+    """Box, area, pixel and 3-D centroids and mask of component ``k`` (all its pixels have a reading)."""
+    x0, y0 = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
+    x1, y1 = x0 + int(stat[cv2.CC_STAT_WIDTH]), y0 + int(stat[cv2.CC_STAT_HEIGHT])
+    component = labels[y0:y1, x0:x1] == k
+    n = float(stat[cv2.CC_STAT_AREA])
+    # Σ z, Σ z·u, Σ z·v over the component (box-local u, v) in one pass; then the mean of
+    # x = z (u − cx) / fx is (Σ z·u − cx Σ z) / (fx n), and likewise for y
+    z = np.where(component, metres[y0:y1, x0:x1], np.float32(0))
+    zm = cv2.moments(z)
+    sum_z, sum_zu, sum_zv = zm["m00"], zm["m10"] + x0 * zm["m00"], zm["m01"] + y0 * zm["m00"]
+    return Cluster(
+        bbox=(x0, y0, x1, y1), area=int(n),
+        centroid_px=(float(centroid[0]), float(centroid[1])),
+        centroid_m=((sum_zu - intrinsics.cx * sum_z) / (intrinsics.fx * n),
+                    (sum_zv - intrinsics.cy * sum_z) / (intrinsics.fy * n), sum_z / n),
+        mask32=mask32(component), label=k,
+    )

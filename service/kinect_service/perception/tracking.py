@@ -1,0 +1,417 @@
+"""Ramey et al.'s cluster tracking: objects as histories of appearances, matched by box and shape.
+
+Fed only by what the clusters JSON carries (:class:`~.payload.Observation`), so it runs in the
+separate tracker process. Per frame, for every cluster C and every kept appearance Oⁱ of every live
+object O:
+
+* the **rough estimator** ``d_bbox = (|TL_C − TL_Oⁱ|₁ + |BR_C − BR_Oⁱ|₁) / image diagonal``;
+* the **accurate comparator** ``d22(C, Oⁱ) / 32`` on the 32×32 masks (:mod:`.hausdorff`);
+* each weighted by the appearance's age, ``d · (1 + age/τ)``, the age from the frames' device
+  timestamps (60 MHz ticks, unwrapped) — never the host clock;
+* ``d_final = d_bbox + d22``; the appearances are visited by increasing d_bbox and the visit stops at
+  the first whose d_bbox alone is not below the best d_final so far (the paper's early stop; the
+  threshold bounds it too, since nothing above it can match).
+
+A cluster's best object is a match when its d_final is below ``match_threshold``. An object gets at
+most one cluster per frame: pairs are taken greedily by increasing d_final, and a cluster whose best
+object was taken looks again among the others. Unmatched clusters start new objects; objects not seen
+for ``forget_s`` are forgotten.
+
+Beyond the paper, both switchable, both using the 3-D centroids the clusters carry:
+
+* **3-D gate** (``gate_m``, ``gate_mps``): an appearance can only match a cluster whose 3-D centroid
+  lies within ``gate_m + gate_mps · age`` of its own, so a cluster at 4 m never takes the track of a
+  person at 2.5 m because their boxes overlap;
+* **re-identification** (``reidentify``): an object first seen less than ``reidentify_s`` ago whose
+  cluster matches an older object not seen in this frame (d_bbox + d22 below
+  ``reidentify_threshold``, its 3-D centroid within ``reidentify_m`` of one of the older object's
+  appearances) is folded into that older object, which keeps its id. This re-attaches a
+  person to their track after someone walked in front of them: during the occlusion the emerging
+  part of them is a new cluster while the vanishing part still carries the old object.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from .clusters import MASK_SIZE
+from .hausdorff import ShapeMask
+from .payload import Observation
+
+__all__ = ["TICKS_PER_S", "FrameTracks", "SelectionError", "Tracker", "TrackingParams"]
+
+log = logging.getLogger(__name__)
+
+TICKS_PER_S = 60_000_000  # the Kinect's device clock
+
+
+class SelectionError(LookupError):
+    """A target selection that names no live track, or a pixel when there are no clusters."""
+
+    def __init__(self, message: str, field: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingParams:
+    """Tracking parameters; :meth:`from_mapping` refuses unknown keys.
+
+    Attributes:
+        match_threshold: a cluster matches an object when its d_final is below this (the paper: 0.8).
+        tau_s: the age weighting's time constant, seconds: d · (1 + age/τ).
+        forget_s: objects not seen for this long are forgotten, seconds.
+        tentative_seen, tentative_forget_s: objects seen fewer than ``tentative_seen`` times (passing
+            fragments) are forgotten after ``tentative_forget_s`` instead, so they do not linger as
+            candidates for what comes back later.
+        history: appearances kept per object (the newest).
+        width, height: the image size, pixels (its diagonal normalises d_bbox).
+        gate_m, gate_mps: the 3-D gate (see the module doc), metres and metres per second; gate_m
+            None = no gate (the paper).
+        reidentify: fold new objects into older unseen ones that match them (see the module doc).
+        reidentify_s: how long an object counts as new, seconds.
+        reidentify_threshold: d_bbox + d22 (not age-weighted) below which a new object is folded into
+            an older one.
+        reidentify_m: and only if its cluster's 3-D centroid is within this of one of the older
+            object's kept appearances, metres (however long ago that was).
+    """
+
+    match_threshold: float = 0.8
+    tau_s: float = 1.0
+    forget_s: float = 5.0
+    tentative_seen: int = 5
+    tentative_forget_s: float = 0.5
+    history: int = 15
+    width: int = 640
+    height: int = 480
+    gate_m: float | None = 0.5
+    gate_mps: float = 2.0
+    reidentify: bool = True
+    reidentify_s: float = 1.0
+    reidentify_threshold: float = 0.5
+    reidentify_m: float = 0.7
+
+    def __post_init__(self) -> None:
+        for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
+                     "gate_m", "gate_mps"):
+            value = getattr(self, name)
+            if value is None and name == "gate_m":
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        for name in ("history", "width", "height", "tentative_seen"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.reidentify, bool):
+            raise ValueError(f"reidentify must be true or false, got {self.reidentify!r}")
+
+    @classmethod
+    def from_mapping(cls, mapping: dict[str, Any]) -> TrackingParams:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(mapping) - known)
+        if unknown:
+            raise ValueError(f"unknown tracking parameters {unknown}; known: {sorted(known)}")
+        return cls(**mapping)
+
+    @property
+    def diagonal(self) -> float:
+        return math.hypot(self.width, self.height)
+
+
+class _Appearance:
+    __slots__ = ("bbox", "centroid", "shape", "timestamp")
+
+    def __init__(self, observation: Observation, shape: ShapeMask, timestamp: int) -> None:
+        self.bbox = np.asarray(observation.bbox, dtype=np.float64)
+        self.centroid = np.asarray(observation.centroid_m, dtype=np.float64)
+        self.shape = shape
+        self.timestamp = timestamp
+
+
+class _Object:
+    __slots__ = ("appearances", "first_seen", "id", "last_seen", "seen")
+
+    def __init__(self, object_id: int, history: int, timestamp: int) -> None:
+        self.id = object_id
+        self.appearances: deque[_Appearance] = deque(maxlen=history)
+        self.first_seen = self.last_seen = timestamp
+        self.seen = 0
+
+    def add(self, appearance: _Appearance) -> None:
+        self.appearances.append(appearance)
+        self.last_seen = appearance.timestamp
+        self.seen += 1
+
+
+@dataclass(frozen=True, slots=True)
+class FrameTracks:
+    """The outcome of one frame: ``ids[i]`` is the track of observation i."""
+
+    timestamp: int
+    observations: list[Observation]
+    ids: list[int]
+    target: int | None
+    target_position: tuple[float, float, float] | None
+    tracks: list[dict[str, Any]]
+
+
+class Tracker:
+    """The stateful tracker: call :meth:`update` with each frame's clusters, in frame order."""
+
+    def __init__(self, params: TrackingParams | None = None) -> None:
+        self.params = params or TrackingParams()
+        self._objects: dict[int, _Object] = {}
+        self._next_id = 1
+        self._now: int | None = None
+        self.target: int | None = None
+        self._last: FrameTracks | None = None
+        self.reidentified = 0  # new objects folded into older ones
+
+    # --- matching ----------------------------------------------------------------------------------
+    def update(self, observations: Sequence[Observation], timestamp: int) -> FrameTracks:
+        """Match one frame's clusters to the objects; returns their track ids and the target.
+
+        ``timestamp`` is the frame's device time in 60 MHz ticks (unwrapped). A timestamp more than
+        ``forget_s`` older than the last one (a replay that started over) clears every object.
+        """
+        p = self.params
+        timestamp = int(timestamp)
+        if self._now is not None and timestamp < self._now - p.forget_s * TICKS_PER_S:
+            log.warning("device time went back by %.1f s: forgetting every object", (self._now - timestamp) / TICKS_PER_S)
+            self._objects.clear()
+            self.target = None
+        self._now = timestamp if self._now is None else max(self._now, timestamp)
+        self._forget(timestamp)
+        shapes = [ShapeMask(o.mask) for o in observations]
+        owners = self._match(observations, shapes, timestamp)
+        ids: list[int] = []
+        for obs, shape, owner in zip(observations, shapes, owners):
+            obj = self._objects.get(owner) if owner is not None else None
+            if obj is None:
+                obj = _Object(self._next_id, p.history, timestamp)
+                self._objects[obj.id] = obj
+                self._next_id += 1
+            obj.add(_Appearance(obs, shape, timestamp))
+            ids.append(obj.id)
+        if p.reidentify:
+            ids = self._reidentify(list(observations), shapes, ids, timestamp)
+        return self._publish(list(observations), ids, timestamp)
+
+    def _forget(self, now: int) -> None:
+        p = self.params
+        horizon = now - p.forget_s * TICKS_PER_S
+        tentative = now - p.tentative_forget_s * TICKS_PER_S
+        for object_id in [i for i, o in self._objects.items()
+                          if o.last_seen < horizon or (o.seen < p.tentative_seen and o.last_seen < tentative)]:
+            del self._objects[object_id]
+            if self.target == object_id:
+                log.info("target track %d forgotten", object_id)
+                self.target = None
+
+    def _candidates(self, boxes: np.ndarray, centroids: np.ndarray, now: int, objects: Sequence[_Object]) \
+            -> tuple[list[_Appearance], np.ndarray, np.ndarray, np.ndarray]:
+        """Every kept appearance of ``objects``: (appearances, owner ids, age weights, d_bbox N×M).
+
+        Pairs outside the 3-D gate get an infinite d_bbox.
+        """
+        p = self.params
+        apps = [a for o in objects for a in o.appearances]
+        owner = np.fromiter((o.id for o in objects for _ in o.appearances), dtype=np.int64, count=len(apps))
+        ages = np.fromiter((now - a.timestamp for a in apps), dtype=np.float64, count=len(apps)) / TICKS_PER_S
+        ages = np.maximum(ages, 0.0)
+        weight = 1.0 + ages / p.tau_s
+        if not apps:
+            return apps, owner, weight, np.zeros((len(boxes), 0))
+        corners = np.stack([a.bbox for a in apps])
+        d_bbox = np.abs(boxes[:, None, :] - corners[None, :, :]).sum(axis=2) * (weight / p.diagonal)
+        if p.gate_m is not None:
+            where = np.stack([a.centroid for a in apps])
+            apart = np.linalg.norm(centroids[:, None, :] - where[None, :, :], axis=2)
+            d_bbox[apart > p.gate_m + p.gate_mps * ages] = np.inf
+        return apps, owner, weight, d_bbox
+
+    def _match(self, observations: Sequence[Observation], shapes: list[ShapeMask], now: int) -> list[int | None]:
+        n = len(observations)
+        if n == 0 or not self._objects:
+            return [None] * n
+        boxes = np.array([o.bbox for o in observations], dtype=np.float64)
+        centroids = np.array([o.centroid_m for o in observations], dtype=np.float64)
+        apps, owner, weight, d_bbox = self._candidates(boxes, centroids, now, list(self._objects.values()))
+        order = np.argsort(d_bbox, axis=1, kind="stable")
+        threshold = self.params.match_threshold
+        cache: dict[tuple[int, int], float] = {}
+
+        def best(i: int, taken: set[int]) -> tuple[int | None, float]:
+            best_id, best_d = None, threshold
+            row = d_bbox[i]
+            for m in order[i].tolist():
+                rough = row[m]
+                if rough >= best_d:  # early stop: every later appearance has a larger d_bbox
+                    break
+                object_id = int(owner[m])
+                if object_id in taken:
+                    continue
+                d = cache.get((i, m))
+                if d is None:
+                    d = rough + weight[m] * shapes[i].d22(apps[m].shape) / MASK_SIZE
+                    cache[(i, m)] = d
+                if d < best_d:
+                    best_id, best_d = object_id, d
+            return best_id, best_d
+
+        taken: set[int] = set()
+        result: list[int | None] = [None] * n
+        choice = [best(i, taken) for i in range(n)]
+        open_ = set(range(n))
+        while True:
+            pending = [i for i in open_ if choice[i][0] is not None]
+            if not pending:
+                break
+            i = min(pending, key=lambda j: choice[j][1])
+            object_id = choice[i][0]
+            result[i] = object_id
+            taken.add(object_id)
+            open_.discard(i)
+            for j in open_:
+                if choice[j][0] == object_id:
+                    choice[j] = best(j, taken)
+        return result
+
+    def _reidentify(self, observations: list[Observation], shapes: list[ShapeMask], ids: list[int],
+                    now: int) -> list[int]:
+        """Fold new objects into older, unseen ones that match their cluster (see the module doc).
+
+        Candidate pairs (a new object's cluster, an older object's kept appearance) within
+        ``reidentify_m`` in 3-D are scored d_bbox + d22 without age weighting (the time since the
+        older object was seen may be long: the radius stands in for it); the pairs below
+        ``reidentify_threshold`` are taken greedily by increasing score, each object once.
+        """
+        p = self.params
+        young_after = now - p.reidentify_s * TICKS_PER_S
+        seen_now = set(ids)
+        young = [i for i, object_id in enumerate(ids) if self._objects[object_id].first_seen >= young_after]
+        if not young:
+            return ids
+        pairs: list[tuple[float, int, int]] = []
+        for i in young:
+            newcomer = self._objects[ids[i]]
+            older = [o for o in self._objects.values() if o.id not in seen_now and o.first_seen < newcomer.first_seen]
+            apps = [a for o in older for a in o.appearances]
+            if not apps:
+                continue
+            owner = [o.id for o in older for _ in o.appearances]
+            where = np.stack([a.centroid for a in apps])
+            near = np.linalg.norm(where - np.asarray(observations[i].centroid_m), axis=1) <= p.reidentify_m
+            box = np.asarray(observations[i].bbox, dtype=np.float64)
+            best: dict[int, float] = {}
+            for m in np.flatnonzero(near).tolist():
+                rough = float(np.abs(apps[m].bbox - box).sum()) / p.diagonal
+                if rough >= min(best.get(owner[m], p.reidentify_threshold), p.reidentify_threshold):
+                    continue
+                d = rough + shapes[i].d22(apps[m].shape) / MASK_SIZE
+                if d < best.get(owner[m], p.reidentify_threshold):
+                    best[owner[m]] = d
+            pairs += [(d, i, old_id) for old_id, d in best.items()]
+        done_obs: set[int] = set()
+        done_old: set[int] = set()
+        for _d, i, old_id in sorted(pairs):
+            if i in done_obs or old_id in done_old:
+                continue
+            self._fold(self._objects[ids[i]], self._objects[old_id])
+            ids[i] = old_id
+            done_obs.add(i)
+            done_old.add(old_id)
+        return ids
+
+    def _fold(self, young: _Object, old: _Object) -> None:
+        for appearance in young.appearances:
+            old.appearances.append(appearance)
+        old.seen += young.seen
+        old.last_seen = max(old.last_seen, young.last_seen)
+        del self._objects[young.id]
+        if self.target == young.id:
+            self.target = old.id
+        self.reidentified += 1
+        log.debug("track %d re-identified as %d", young.id, old.id)
+
+    # --- output ------------------------------------------------------------------------------------
+    def _publish(self, observations: list[Observation], ids: list[int], now: int) -> FrameTracks:
+        tracks = []
+        position = None
+        for obs, object_id in zip(observations, ids):
+            obj = self._objects[object_id]
+            tracks.append({"id": object_id, "bbox": list(obs.bbox), "position_m": list(obs.centroid_m),
+                           "age_s": round((now - obj.first_seen) / TICKS_PER_S, 3), "seen": obj.seen})
+            if object_id == self.target:
+                position = obs.centroid_m
+        frame = FrameTracks(now, observations, ids, self.target, position, tracks)
+        self._last = frame
+        return frame
+
+    def current(self) -> FrameTracks | None:
+        """The last frame's outcome, with the target as selected now (a selection may have come since)."""
+        frame = self._last
+        if frame is not None and frame.target != self.target:
+            position = next((o.centroid_m for o, i in zip(frame.observations, frame.ids) if i == self.target), None)
+            frame = self._last = replace(frame, target=self.target, target_position=position)
+        return frame
+
+    def target_json(self) -> dict[str, Any]:
+        """``{"track": id or None, "position_m": [x, y, z] or None}`` for the last frame."""
+        frame = self.current()
+        position = None if frame is None else frame.target_position
+        return {"track": self.target, "position_m": None if position is None else list(position)}
+
+    # --- selection ---------------------------------------------------------------------------------
+    def live_tracks(self) -> list[int]:
+        return sorted(self._objects)
+
+    def select_track(self, track: int) -> int:
+        """Follow track ``track``; SelectionError if no live track has that id."""
+        if isinstance(track, bool) or not isinstance(track, int) or track not in self._objects:
+            raise SelectionError(f"no live track {track!r}", "track")
+        self.target = track
+        return track
+
+    def select_pixel(self, u: float, v: float) -> int:
+        """Follow the track of the last frame's cluster that contains pixel (u, v), else the nearest.
+
+        Containment and distance use each cluster's 32×32 mask mapped back into its box, and the
+        pixel's centre (u + 0.5, v + 0.5).
+        """
+        frame = self._last
+        if frame is None or not frame.observations:
+            raise SelectionError("no clusters seen yet to select from", "pixel")
+        nearest, nearest_d = 0, math.inf
+        for i, obs in enumerate(frame.observations):
+            d = _pixel_distance(obs, float(u) + 0.5, float(v) + 0.5)
+            if d == 0.0:
+                nearest = i
+                break
+            if d < nearest_d:
+                nearest, nearest_d = i, d
+        self.target = frame.ids[nearest]
+        return self.target
+
+    def select_none(self) -> None:
+        self.target = None
+
+
+def _pixel_distance(obs: Observation, u: float, v: float) -> float:
+    """0 when point (u, v) falls on a set cell of the cluster's mask, else the distance to the nearest
+    set cell's rectangle, pixels."""
+    x0, y0, x1, y1 = obs.bbox
+    sx, sy = (x1 - x0) / MASK_SIZE, (y1 - y0) / MASK_SIZE
+    rows, cols = np.nonzero(obs.mask)
+    left, top = x0 + cols * sx, y0 + rows * sy
+    dx = np.maximum(np.maximum(left - u, u - (left + sx)), 0.0)
+    dy = np.maximum(np.maximum(top - v, v - (top + sy)), 0.0)
+    return float(np.min(np.hypot(dx, dy)))

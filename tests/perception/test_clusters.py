@@ -1,0 +1,177 @@
+"""Cluster detection on small synthetic depth images."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depth_codecs.holes import propagate
+from kinect_driver.depth import Calibration, depth_to_points
+from kinect_service.perception.clusters import (
+    MASK_SIZE,
+    DetectionParams,
+    Intrinsics,
+    detect,
+    mask32,
+    propagate_bytes,
+)
+
+CAL = Calibration()
+K = Intrinsics.from_calibration(CAL)
+H, W = 480, 640
+PLAIN = {"floor_deg": None, "merge_m": None}  # the paper's pipeline, nothing more
+
+
+def wall(z: float = 3.0) -> np.ndarray:
+    return np.full((H, W), z, np.float32)
+
+
+def cluster_at(det, u: int, v: int):
+    label = det.labels[v, u]
+    return next((c for c in det.clusters if c.label == label), None)
+
+
+def test_nan_pixels_are_never_inside_a_cluster():
+    rng = np.random.default_rng(3)
+    for _ in range(8):
+        m = wall(rng.uniform(2.5, 6.0)) + rng.normal(0, 0.003, (H, W)).astype(np.float32)
+        for _ in range(5):
+            x, y = rng.integers(0, W - 80), rng.integers(0, H - 80)
+            m[y:y + rng.integers(20, 80), x:x + rng.integers(20, 80)] = rng.uniform(0.8, 2.4)
+        holes = rng.random((H // 8, W // 8)) < 0.15
+        holes = np.kron(holes, np.ones((8, 8), bool)) | (rng.random((H, W)) < 0.02)
+        m[holes] = np.nan
+        for params in (DetectionParams(**PLAIN), DetectionParams()):
+            det = detect(m, K, params)
+            assert det.clusters
+            for c in det.clusters:
+                assert np.isfinite(m[det.labels == c.label]).all()
+
+
+def test_a_clusters_3d_centroid_is_the_mean_of_its_back_projected_points():
+    mm = np.full((H, W), 3200, np.uint16)
+    mm[100:260, 50:200] = 1800
+    mm[300:420, 400:600] = np.linspace(1200, 1500, 200, dtype=np.uint16)[None, :]  # a slanted board
+    mm[120:140, 60:90] = 0  # a hole inside the first box
+    metres = np.where(mm > 0, mm / 1000.0, np.nan).astype(np.float32)
+    det = detect(metres, K, DetectionParams(**PLAIN))
+    points = depth_to_points(mm, CAL)
+    assert len(det.clusters) == 3
+    for c in det.clusters:
+        inside = det.labels == c.label
+        assert np.allclose(c.centroid_m, points[inside].astype(np.float64).mean(axis=0), atol=1e-6)
+        v, u = np.nonzero(inside)
+        assert c.centroid_px == pytest.approx((u.mean(), v.mean()), abs=1e-3)
+        assert c.area == inside.sum()
+        x0, y0, x1, y1 = c.bbox
+        assert (u.min(), v.min(), u.max() + 1, v.max() + 1) == (x0, y0, x1, y1)  # x1, y1 exclusive
+
+
+def test_edge_thresholds_are_depth_jumps_whatever_the_frames_depth_range():
+    params = DetectionParams(edge_low_m=0.1, edge_high_m=0.2, **PLAIN)
+    base = wall(3.0)
+    base[150:300, 100:250] = 2.7  # a box 0.3 m in front: an edge
+    base[150:300, 380:540] = 2.95  # a plate 5 cm proud of the wall: no edge
+    wide = base.copy()
+    wide[:, 620:] = 9.0  # a far strip and a near one stretch the remap's range ~28x
+    wide[:, :20] = 0.6
+    results = []
+    for m in (base, wide):
+        det = detect(m, K, params, keep_stages=True)
+        box, plate, rest = cluster_at(det, 170, 220), cluster_at(det, 450, 220), cluster_at(det, 320, 400)
+        assert box is not None and plate is not None and rest is not None
+        assert box.label != rest.label, f"alpha {det.alpha:.0f}: the 0.3 m step was not an edge"
+        assert plate.label == rest.label, f"alpha {det.alpha:.0f}: the 5 cm step was taken for an edge"
+        results.append((det.alpha, det.stages["edges"][:, 40:600] > 0))
+    (alpha_a, edges_a), (alpha_b, edges_b) = results
+    assert alpha_a / alpha_b > 20
+    assert np.array_equal(edges_a, edges_b)  # the same edges in the part both frames share
+
+
+def test_byte_propagation_is_depth_codecs_propagate():
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        h, w = rng.integers(1, 40, 2)
+        a = rng.integers(0, 256, (h, w)).astype(np.uint8)
+        a[rng.random((h, w)) < rng.random()] = 0
+        assert np.array_equal(propagate_bytes(a), propagate(a, hole=0))
+    with pytest.raises(ValueError):
+        propagate_bytes(np.zeros((4, 4), np.uint16))
+
+
+def test_small_components_are_dropped():
+    m = wall(3.0)
+    m[100:110, 100:110] = 1.5  # 100 px
+    m[200:260, 300:360] = 1.5  # 3600 px
+    det = detect(m, K, DetectionParams(min_area=400, **PLAIN))
+    assert cluster_at(det, 105, 105) is None
+    assert cluster_at(det, 330, 230) is not None
+
+
+def test_mask32_is_the_box_scaled_to_32_by_32():
+    full = np.ones((200, 50), bool)
+    assert mask32(full).shape == (MASK_SIZE, MASK_SIZE) and mask32(full).all()
+    left = np.zeros((64, 64), bool)
+    left[:, :32] = True
+    assert mask32(left)[:, :16].all() and not mask32(left)[:, 16:].any()
+    thin = np.zeros((300, 300), bool)
+    thin[np.arange(300), np.arange(300)] = True  # a diagonal line: under half of every cell
+    assert mask32(thin).any()
+
+
+def floor_scene(box: bool = True) -> np.ndarray:
+    """A level camera 0.9 m above an endless floor, a wall at 5 m and a box standing at 2.5 m."""
+    f, h = K.fy, 0.9
+    m = wall(5.0)
+    v = np.arange(H, dtype=np.float32)[:, None] - K.cy
+    with np.errstate(divide="ignore"):
+        floor = np.where(v > 0, h * f / v, np.inf) * np.ones((1, W), np.float32)
+    m = np.minimum(m, floor).astype(np.float32)
+    if box:  # 0.5 m wide, 1.2 m tall, its front face 2.5 m away
+        top, bottom = int(K.cy + (h - 1.2) * f / 2.5), int(K.cy + h * f / 2.5)
+        left, right = int(K.cx - 0.25 * f / 2.5), int(K.cx + 0.25 * f / 2.5)
+        m[top:bottom, left:right] = np.minimum(m[top:bottom, left:right], 2.5)
+    return m
+
+
+def test_the_floor_is_background_and_a_box_standing_on_it_one_cluster():
+    m = floor_scene()
+    det = detect(m, K, DetectionParams(**{**PLAIN, "floor_deg": 25.0}))
+    box = cluster_at(det, int(K.cx), int(K.cy + 100))
+    assert box is not None
+    left, right = int(K.cx - 0.25 * K.fx / 2.5), int(K.cx + 0.25 * K.fx / 2.5)
+    assert box.bbox[0] >= left - 2 and box.bbox[2] <= right + 2  # not spread along the floor
+    floor_rows = det.labels[int(K.cy + 0.9 * K.fy / 2.0):, :]
+    assert not np.isin(floor_rows, [c.label for c in det.clusters if c.area > 5000 and c is not box]).any()
+    # without the floor test the box's foot touches the floor: they are one component (the paper's way)
+    plain = detect(m, K, DetectionParams(**PLAIN))
+    joined = cluster_at(plain, int(K.cx), int(K.cy + 100))
+    assert joined is not None and joined.bbox[2] - joined.bbox[0] > 2 * (right - left)
+
+
+def test_merging_joins_parts_at_nearly_the_same_depth_only():
+    m = wall(5.0)
+    m[100:300, 200:260] = 2.5
+    m[100:300, 260:320] = 2.8  # 0.3 m behind, touching: an edge between them
+    m[100:300, 320:380] = 4.0  # 1.2 m behind that
+    plain = detect(m, K, DetectionParams(edge_low_m=0.15, edge_high_m=0.25, **PLAIN))
+    assert cluster_at(plain, 220, 200).label != cluster_at(plain, 290, 200).label
+    merged = detect(m, K, DetectionParams(edge_low_m=0.15, edge_high_m=0.25, floor_deg=None, merge_m=0.5))
+    a, b, c = cluster_at(merged, 220, 200), cluster_at(merged, 290, 200), cluster_at(merged, 350, 200)
+    assert a.label == b.label != c.label
+    assert a.bbox[0] <= 202 and a.bbox[2] >= 318 and a.area == pytest.approx(200 * 120, rel=0.1)  # less the edges
+
+
+@pytest.mark.parametrize(("mapping", "field"), [
+    ({"edge_low": 0.1}, "edge_low"), ({"edge_low_m": -1.0}, "edge_low_m"), ({"thicken": 2}, "thicken"),
+    ({"edge_low_m": 0.5, "edge_high_m": 0.2}, "edge_low_m"), ({"connectivity": 6}, "connectivity"),
+    ({"floor_deg": 95}, "floor_deg"), ({"merge_m": 0}, "merge_m"), ({"min_area": 0}, "min_area"),
+])
+def test_parameters_are_checked(mapping, field):
+    with pytest.raises(ValueError, match=field):
+        DetectionParams.from_mapping(mapping)
+
+
+def test_detection_refuses_integer_depth():
+    with pytest.raises(ValueError, match="float"):
+        detect(np.zeros((H, W), np.uint16), K)
