@@ -228,12 +228,14 @@ def _laser_scan(args: argparse.Namespace) -> int:
                                 if valid.any() else "no valid range")
                         print(f"{now - start:6.1f} s  {count / (now - last_print):5.1f} scans/s  {len(last)} points, "
                               f"{100 * valid.mean():.0f}% valid, {near}; dropped {s.scans_dropped} "
-                              f"(checksum {s.checksum_errors}, malformed {s.malformed}), missed {s.scans_missed}",
-                              flush=True)
+                              f"({s.checksum_errors} bad-checksum lines, {s.malformed} malformed), "
+                              f"missed {s.scans_missed}", flush=True)
                         count, last_print = 0, now
         except KeyboardInterrupt:
             pass
-        print(f"stopped after {time.monotonic() - start:.1f} s; {laser.stats.scans} scans")
+        s = laser.stats
+        print(f"stopped after {time.monotonic() - start:.1f} s; {s.scans} scans delivered, {s.scans_dropped} dropped, "
+              f"{s.scans_missed} missed")
     return 0
 
 

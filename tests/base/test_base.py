@@ -96,6 +96,29 @@ def test_a_stopped_heartbeat_stops_the_base(make_emu, bus):
         wait_until(lambda: emu.true_pose().v_mps > 0.25, 2.0)
 
 
+def test_the_control_thread_feeds_the_watchdogs(make_emu, bus):
+    """With the axes' watchdogs on (0.3 s), a base left alone for 1.5 s (no set_velocity) stays in
+    closed loop because the control thread resends each velocity at command_rate_hz; at 2 Hz (slower
+    than the watchdog) the same axes trip, so it is the feeding that keeps them alive."""
+    emu = make_emu(watchdog_s=0.3)
+    with Base(bus, **geometry(emu)) as base:
+        base.set_velocity(0.3, 0.0)
+        before = emu.frames_received
+        time.sleep(1.5)
+        fed = emu.frames_received - before
+        assert all(emu.axis(n).state == 8 and emu.axis(n).error == 0 for n in (0, 1))
+        assert base.state().mode == "running" and emu.true_pose().v_mps == pytest.approx(0.3, rel=0.05)
+        assert fed > 2 * 1.5 * 50 * 0.5            # both axes at 50 Hz, with a generous margin for load
+    emu = make_emu(watchdog_s=0.3, channel=f"{emu.channel}-slow")
+    with can.Bus(interface="virtual", channel=emu.channel) as slow_bus, \
+            Base(slow_bus, command_rate_hz=2.0, **geometry(emu)) as base:
+        base.set_velocity(0.3, 0.0)
+        wait_until(lambda: base.state().mode == "stopped", 3.0)
+        assert any(emu.axis(n).error & 0x800 for n in (0, 1))        # WATCHDOG_TIMER_EXPIRED
+        with pytest.raises(AxisError, match="WATCHDOG_TIMER_EXPIRED"):
+            base.set_velocity(0.3, 0.0)
+
+
 def test_cut_wires_stop_the_axis_on_its_own_watchdog(make_emu, bus):
     emu = make_emu(watchdog_s=0.3)
     with Base(bus, **geometry(emu)) as base:

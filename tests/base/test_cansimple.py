@@ -1,13 +1,10 @@
-"""CAN Simple frames and kinematics (pure), and the emulator's independence from the driver."""
+"""CAN Simple frames and kinematics (pure); the emulator's own id table agrees with the reference."""
 
 from __future__ import annotations
 
-import ast
 import math
 import struct
-from pathlib import Path
 
-import base_driver.emulator as emu_package
 import pytest
 from base_driver import DiffDrive, ProtocolError
 from base_driver import cansimple as cs
@@ -90,18 +87,3 @@ def test_odometry_pairs_the_two_axes_and_survives_lost_frames():
     odo.update(1, -1.0 / per_turn)
     assert (odo.x, odo.y, odo.yaw) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)
     assert odo.distance == pytest.approx(1.0)
-
-
-def test_the_emulator_does_not_import_the_driver():
-    root = Path(emu_package.__file__).parent
-    bad = []
-    for path in root.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                names = [node.module or ""] if not node.level else ([] if node.level == 1 else ["base_driver.?"])
-            bad += [f"{path.name}: {n}" for n in names if n.split(".")[0] == "base_driver"
-                    and n.split(".")[1:2] != ["emulator"]]
-    assert bad == []

@@ -24,6 +24,26 @@ def test_laser_scan_prints_a_summary_line_per_second():
     assert out[-1].startswith("stopped after")
 
 
+def test_laser_scan_counts_what_the_faults_did():
+    result = kinectd("laser", "scan", "--emulate", "laser_room?seed=2&corrupt=0.03&drop_line=0.01&fault_seed=3",
+                     "--duration", "2.5")
+    assert result.returncode == 0, result.stderr
+    line = [line for line in result.stdout.splitlines() if "scans/s" in line][-1]
+    dropped = int(re.search(r"dropped (\d+) \((\d+) bad-checksum lines, (\d+) malformed\)", line).group(1))
+    assert dropped > 0 and "682 points" in line
+    last = result.stdout.splitlines()[-1]
+    delivered, dropped_total = map(int, re.search(r"(\d+) scans delivered, (\d+) dropped", last).groups())
+    assert 15 <= delivered + dropped_total <= 30            # about 25 scans at 10 Hz, each either way
+    assert dropped_total >= dropped
+
+
+def test_laser_scan_reports_an_unplug_as_one_line():
+    result = kinectd("laser", "scan", "--emulate", "laser_room?unplug_at_s=1.5")
+    assert result.returncode == 1
+    assert result.stderr.strip().startswith("kinectd: error: the laser on /dev/pts/")
+    assert "is gone (unplugged?)" in result.stderr and "Traceback" not in result.stderr
+
+
 def test_laser_scan_errors_are_one_line():
     result = kinectd("laser", "scan", "--port", "/dev/no-such-laser")
     assert result.returncode == 1

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -105,14 +107,23 @@ def test_bad_parameters_and_refused_commands(emu):
         assert laser.status().status                       # after the stream: commands work again
 
 
-def test_a_stream_left_running_is_stopped_at_open(make_emu):
-    emu = make_emu("laser_room", seed=4, stale_stream=True)
-    time.sleep(0.1)        # the unpaced emulator has filled the pty with scans
+@pytest.mark.parametrize("pace", ["unpaced", "realtime"])
+def test_a_stream_left_running_is_stopped_at_open(make_emu, pace):
+    """QT at open: the stream stops, the scans already in the pty (and those still in flight behind
+    them, which arrive before the QT echo) are discarded, and VV/PP answer cleanly."""
+    emu = make_emu("laser_room", seed=4, stale_stream=True, pace=pace)
+    wait = time.monotonic() + 5.0
+    while len(emu.history()) < 3 and time.monotonic() < wait:   # the sensor is streaming to nobody
+        time.sleep(0.02)
+    stale = max(r.index for r in emu.history())
     with laser_driver.open(emu.port) as laser:
-        assert laser.params.amax == 725
+        assert laser.params.amax == 725 and laser.version.serial == emu.serial
         assert not emu.streaming
+        assert laser.stats.unexpected == 0 and laser.stats.checksum_errors == 0
         with laser.scans(overflow="block") as stream:
-            assert matches(stream.read(2.0), emu)
+            scan = stream.read(2.0)
+        assert matches(scan, emu) and emu.index_of(scan.timestamp_ms) > stale
+        assert laser.stats.scans_dropped == 0
 
 
 def test_a_classic_sensor_is_switched_to_scip2(make_emu):
@@ -145,13 +156,25 @@ def test_timer_wrap_is_unwrapped(make_emu):
     assert all(matches(s, emu) for s in scans)
 
 
-def test_reset_restarts_the_timer_without_a_jump(emu):
+def test_reset_restarts_the_timer_without_a_jump(make_emu):
+    emu = make_emu("laser_room", seed=3, timer_start_ms=5_000_000)
     with laser_driver.open(emu.port) as laser:
+        laser.laser_on()
         before = laser.scan_once().timestamp_ms
+        assert laser.status().time_ms >= 5_000_000 and laser.status().laser_on is True
         laser.reset()
-        assert laser.status().laser_on is False
+        status = laser.status()
+        assert status.laser_on is False and status.time_ms < 1000      # RS: laser off, the timer from 0
         after = laser.scan_once().timestamp_ms
         assert before <= after < before + 1000     # unpaced: no time passed between the two
+        with laser.scans(overflow="block") as stream:
+            scans = [stream.read(2.0) for _ in range(3)]
+    # the sensor's own timestamps restarted near 0; the driver's carried on from where they were
+    since_reset = [r for r in emu.history() if r.timestamp_ms < 5_000_000]
+    assert since_reset[0].timestamp_ms < 1000 and since_reset[0].chars == 3     # the GD after RS
+    assert np.diff([s.timestamp_ms for s in scans]).tolist() == [100, 100] and scans[0].timestamp_ms > after
+    for scan, record in zip(scans, since_reset[1:4]):
+        assert np.array_equal(scan.values, emu.sent(record.index).values)
 
 
 def test_a_short_stall_is_ridden_out_a_long_one_times_out(make_emu):
@@ -207,6 +230,24 @@ def test_a_busy_port_is_a_clear_error(emu):
         with pytest.raises(PortBusyError) as info:
             laser_driver.open(emu.port)
         assert isinstance(info.value, OSError) and "another process" in str(info.value)
+        assert "ModemManager" in str(info.value)
+    with laser_driver.open(emu.port) as laser:          # free again once closed
+        assert laser.status().status
+
+
+def test_a_port_held_by_another_process_is_a_clear_error(emu):
+    code = ("import sys, time, serial\n"
+            "s = serial.Serial(sys.argv[1], exclusive=True)\n"
+            "print('held', flush=True)\n"
+            "time.sleep(30)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code, emu.port], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(PortBusyError, match="in use by another process"):
+            laser_driver.open(emu.port)
+    finally:
+        holder.kill()
+        holder.wait(10)
 
 
 def test_a_silent_device_times_out(tmp_path):

@@ -38,6 +38,8 @@ REAL_LINES = [b"MODL:URG-04LX-UG01(Simple-URG)(Hokuyo Automatic Co.,Ltd.);N", b"
               b"FIRM:3.4.03(17/Dec./2012);T", b"PROT:SCIP 2.0;N", b"SERI:H1510998;V"]
 UTM_LINES = [b"MODL:UTM-30LX-EW;I", b"DMIN:23;7", b"DMAX:60000;J", b"ARES:1440;^", b"AMIN:0;?", b"AMAX:1080;Z",
              b"AFRT:540;0", b"SCAN:2400;U"]
+# reference §1.3: II lines from the Hokuyo wiki's example
+II_LINES = [b"LASR:OFF;7", b"MESM:IDLE;:", b"STAT:Sensor works well.;8"]
 
 
 @pytest.mark.parametrize(("value", "chars"), VECTORS_3 + VECTORS_2 + VECTORS_4)
@@ -85,6 +87,46 @@ def test_parameter_checks_are_lenient_about_the_semicolon_but_not_about_damage()
     assert version.serial == "H1510998"
     with pytest.raises(ProtocolError):
         parse_params(tuple(REAL_LINES[:7]))         # SCAN missing
+
+
+def test_the_reference_ii_example_parses():
+    status = parse_status(tuple(II_LINES))
+    assert status.laser_on is False and status.measuring_mode == "IDLE" and status.status == "Sensor works well."
+    assert status.time_ms is None                   # no TIME line in the example
+    for line in II_LINES:                           # each check character is right (strict parsing)
+        parse_lines((line,), strict=True)
+
+
+def test_the_emulator_answers_vv_pp_ii_with_the_reference_lines():
+    """The other side of the golden vectors: the emulator's replies carry the real units' lines."""
+    from laser_driver.emulator.models import MODELS
+    from laser_driver.emulator.sensor import Faults, SensorCore
+    from laser_driver.emulator.world import load_laser_scene
+
+    scene = load_laser_scene("laser_room", 1)
+    core = SensorCore(MODELS["URG-04LX-UG01"], scene, 1, "H1510998", 0, Faults())
+    pp = split_reply(core.handle("PP", 0, scene.robot)[0])
+    vv = split_reply(core.handle("VV", 0, scene.robot)[0])
+    ii = split_reply(core.handle("II", 0, scene.robot)[0])
+    assert (pp.status, vv.status, ii.status) == ("00", "00", "00")
+    assert list(pp.lines) == REAL_LINES[:8] and list(vv.lines) == REAL_LINES[8:]
+    assert all(line in ii.lines for line in II_LINES)
+    assert parse_status(ii.lines).time_ms == 0      # the timer started at 0 for this core
+    utm = SensorCore(MODELS["UTM-30LX"], scene, 1, "H0000001", 0, Faults())
+    utm_pp = split_reply(utm.handle("PP", 0, scene.robot)[0]).lines
+    assert list(utm_pp[1:]) == UTM_LINES[1:]       # MODL differs: "UTM-30LX", not the -EW model
+
+
+def test_the_timer_unwrapper_counts_through_the_24_bit_wrap():
+    from laser_driver.laser import TimerUnwrapper
+    from laser_driver.scip import TIMER_MASK
+
+    clock = TimerUnwrapper()
+    raw = [TIMER_MASK - 150, TIMER_MASK - 50, 49, 149]           # 100 ms apart, wrapping after the second
+    assert [clock(r) for r in raw] == [TIMER_MASK - 150, TIMER_MASK - 50, TIMER_MASK + 50, TIMER_MASK + 150]
+    assert clock(100) == TIMER_MASK + 101                         # a small step back is a step back
+    clock.rebase()                                                # RS: the sensor's timer restarts at 0
+    assert clock(30) == TIMER_MASK + 131
 
 
 def test_status_lines_of_the_ii_reply():

@@ -1,4 +1,4 @@
-"""Laser: SCIP 2.0 scans parsed per second, through the pty, and the driver's CPU at the sensor's 10 Hz.
+"""Laser: SCIP 2.0 scans parsed per second, through the pty, the driver's CPU at 10 Hz, unplug latency.
 
 ``kinectd bench laser [--quick]`` prints one JSON line per figure.
 
@@ -8,6 +8,9 @@ parse: whole scan messages (the emulator's bytes for the laser_room scene, URG-0
 pty: scans per second read by ``laser.scans()`` from an unpaced emulator on a pty (the emulator's
      ray casting shares the process and its GIL, so this is a lower bound for the driver).
 cpu: this process's CPU share while streaming the walk scene at 10 Hz, driver and emulator together.
+unplug: streaming at 10 Hz, the emulator's pty is closed (a USB unplug as pyserial sees it): time until
+        ``stream.read()`` raises ``DeviceGoneError`` in the reading thread, from the moment the port
+        closed; and time for ``laser_driver.open`` (QT, flush, VV, PP) on a realtime emulator.
 """
 
 from __future__ import annotations
@@ -84,6 +87,33 @@ def bench_cpu(seconds: float) -> None:
          note="driver and emulator (walk scene) in one process")
 
 
+def bench_unplug(trials: int) -> None:
+    noticed, opened = [], []
+    for r in range(trials):
+        with LaserEmulator("laser_room", seed=r + 1, pace="realtime") as emu:
+            t0 = time.perf_counter()
+            laser = laser_driver.open(emu.port)
+            opened.append(time.perf_counter() - t0)
+            stream = laser.scans()
+            stream.read(2.0)
+            time.sleep(0.03 + 0.01 * r)              # at various points of the 100 ms scan period
+            # Stop the emulator's thread first, so the instant the port closes is the one measured.
+            emu._closing = True
+            emu._thread.join(2.0)
+            t0 = time.perf_counter()
+            emu._close_fds()
+            try:
+                while True:
+                    stream.read(2.0)
+            except laser_driver.DeviceGoneError:
+                noticed.append(time.perf_counter() - t0)
+            laser.close()
+    emit("laser", "unplug_noticed_s", statistics.median(noticed), unit="s", max=round(max(noticed), 4),
+         trials=len(noticed), note="pty closed -> DeviceGoneError from stream.read() (10 Hz stream)")
+    emit("laser", "open_s", statistics.median(opened), unit="s", max=round(max(opened), 4), trials=trials,
+         note="QT, flush, VV, PP on a realtime emulator")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="shorter runs (a smoke check)")
 
@@ -93,4 +123,5 @@ def run(args: argparse.Namespace) -> int:
     bench_parse(300 if q else 2000, 3 if q else 7)
     bench_pty(200 if q else 1000, 1 if q else 3)
     bench_cpu(2.0 if q else 10.0)
+    bench_unplug(3 if q else 10)
     return 0
