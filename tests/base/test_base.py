@@ -256,3 +256,33 @@ def test_emulator_rejects_bad_arguments(channel):
     for kwargs in ({"node_ids": (1, 1)}, {"tau_s": 0}, {"drop": 2.0}):
         with pytest.raises(ValueError):
             BaseEmulator(channel=channel, **kwargs)
+
+
+def test_emulator_wheels_are_first_order_and_encoders_quantized(make_emu, bus, channel):
+    """The emulator's model as the issue fixes it: a first-order wheel response with τ = 0.15 s, and
+    encoder positions in steps of 1/8192 turn (read off the bus as the driver sees them)."""
+    emu = make_emu()
+    positions = []
+    with can.Bus(interface="virtual", channel=channel) as spy:
+        with Base(bus, **geometry(emu)) as base:
+            while spy.recv(timeout=0.0) is not None:      # what came before the step
+                pass
+            samples = []
+            base.set_velocity(0.5, 0.0)
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 0.8:
+                samples.append((time.monotonic(), emu.true_pose().v_mps))
+                msg = spy.recv(timeout=0.002)
+                while msg is not None:
+                    if msg.arbitration_id == 0 << 5 | 0x09 and len(msg.data) == 8:
+                        positions.append(np.frombuffer(bytes(msg.data[:4]), "<f4")[0])
+                    msg = spy.recv(timeout=0.0)
+    t = np.array([s[0] for s in samples])
+    v = np.array([s[1] for s in samples])
+    rising = (v > 0.1) & (v < 0.45)
+    assert rising.sum() > 20
+    slope = np.polyfit(t[rising], np.log(0.5 - v[rising]), 1)[0]     # ln(v∞ − v) falls at 1/τ
+    assert -1.0 / slope == pytest.approx(0.15, rel=0.15)
+    assert v[-1] == pytest.approx(0.5, rel=0.02)
+    counts = np.asarray(positions, dtype=np.float64) * 8192
+    assert len(counts) > 30 and np.array_equal(counts, np.round(counts)) and np.ptp(counts) > 4096      # over half a turn
