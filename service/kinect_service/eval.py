@@ -252,6 +252,8 @@ def _score(cap: Any, detection: DetectionParams | None, tracking: TrackingParams
     report = ev.report()
     report["id_switch_frames"] = [f"#{i} {name}: {a}->{b}" for i, name, a, b in ev.switch_log][:50]
     report["reidentified"] = tracker.reidentified
+    report["held"] = tracker.held
+    report["inherited"] = tracker.inherited
     return report
 
 

@@ -19,7 +19,7 @@ from kinect_service.perception.clusters import (
 CAL = Calibration()
 K = Intrinsics.from_calibration(CAL)
 H, W = 480, 640
-PLAIN = {"floor_deg": None, "merge_m": None}  # the paper's pipeline, nothing more
+PLAIN = {"floor_deg": None, "merge_m": None, "jump_m": None}  # the paper's pipeline, nothing more
 
 
 def wall(z: float = 3.0) -> np.ndarray:
@@ -156,7 +156,7 @@ def test_merging_joins_parts_at_nearly_the_same_depth_only():
     m[100:300, 320:380] = 4.0  # 1.2 m behind that
     plain = detect(m, K, DetectionParams(edge_low_m=0.15, edge_high_m=0.25, **PLAIN))
     assert cluster_at(plain, 220, 200).label != cluster_at(plain, 290, 200).label
-    merged = detect(m, K, DetectionParams(edge_low_m=0.15, edge_high_m=0.25, floor_deg=None, merge_m=0.5))
+    merged = detect(m, K, DetectionParams(edge_low_m=0.15, edge_high_m=0.25, floor_deg=None, jump_m=None, merge_m=0.5))
     a, b, c = cluster_at(merged, 220, 200), cluster_at(merged, 290, 200), cluster_at(merged, 350, 200)
     assert a.label == b.label != c.label
     assert a.bbox[0] <= 202 and a.bbox[2] >= 318 and a.area == pytest.approx(200 * 120, rel=0.1)  # less the edges

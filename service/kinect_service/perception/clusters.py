@@ -86,10 +86,14 @@ class DetectionParams:
             are one cluster (limbs cut off by a smaller depth step); None = off.
         merge_px: how close (pixels, a square window's half side) two components must come.
         merge_min_area: components smaller than this take no part in merging.
+        jump_m: beyond the paper: any step between neighbouring pixels (of the hole-filled image)
+            larger than this also counts as edge, metres; it closes the gaps Canny's non-maximum
+            suppression leaves at T-junctions (a hand in front of another person's body), where a
+            single missing edge pixel joins two people; None = off.
     """
 
-    edge_low_m: float = 0.05
-    edge_high_m: float = 0.12
+    edge_low_m: float = 0.2
+    edge_high_m: float = 0.4
     thicken: int = 3
     min_area: int = 400
     connectivity: int = 4
@@ -98,6 +102,7 @@ class DetectionParams:
     merge_m: float | None = None
     merge_px: int = 4
     merge_min_area: int = 50
+    jump_m: float | None = 0.2
 
     def __post_init__(self) -> None:
         for name in ("edge_low_m", "edge_high_m"):
@@ -122,6 +127,9 @@ class DetectionParams:
             raise ValueError(f"merge_px must be an integer in 1..32, got {self.merge_px!r}")
         if not isinstance(self.merge_min_area, int) or self.merge_min_area < 1:
             raise ValueError(f"merge_min_area must be an integer >= 1, got {self.merge_min_area!r}")
+        if self.jump_m is not None and (isinstance(self.jump_m, bool) or not isinstance(self.jump_m, int | float)
+                                        or not 0 < self.jump_m < 100):
+            raise ValueError(f"jump_m must be None or metres in (0, 100), got {self.jump_m!r}")
         if isinstance(self.tilt_deg, bool) or not isinstance(self.tilt_deg, int | float) or not -90 < self.tilt_deg < 90:
             raise ValueError(f"tilt_deg must be degrees in (-90, 90), got {self.tilt_deg!r}")
 
@@ -249,6 +257,8 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     filled = propagate_bytes(remapped)
     gain = SOBEL_STEP_GAIN * alpha
     edges = cv2.Canny(filled, gain * params.edge_low_m, gain * params.edge_high_m, L2gradient=True)
+    if params.jump_m is not None and alpha > 0:
+        edges = edges | _jumps(filled, alpha * params.jump_m)
     kept = cv2.bitwise_not(edges)
     if params.thicken > 1:
         kept = cv2.erode(kept, np.ones((params.thicken, params.thicken), np.uint8))
@@ -270,6 +280,19 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
         if floor is not None:
             stages["floor"] = floor
     return Detection(clusters, labels, lo, hi, alpha, stages)
+
+
+def _jumps(filled: np.ndarray, step: float) -> np.ndarray:
+    """255 on both pixels of every horizontal or vertical neighbour pair whose bytes differ by more
+    than ``step``."""
+    out = np.zeros(filled.shape, np.uint8)
+    dx = cv2.absdiff(filled[:, 1:], filled[:, :-1]) > step
+    dy = cv2.absdiff(filled[1:], filled[:-1]) > step
+    out[:, 1:][dx] = 255
+    out[:, :-1][dx] = 255
+    out[1:][dy] = 255
+    out[:-1][dy] = 255
+    return out
 
 
 def _merge(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, metres: np.ndarray,

@@ -50,6 +50,8 @@ __all__ = ["TICKS_PER_S", "FrameTracks", "SelectionError", "Tracker", "TrackingP
 log = logging.getLogger(__name__)
 
 TICKS_PER_S = 60_000_000  # the Kinect's device clock
+#: pixel selection: score added per pixel of a cluster's box side (see Tracker.select_pixel)
+SELECT_SIZE_PX = 0.05
 
 
 class SelectionError(LookupError):
@@ -81,6 +83,17 @@ class TrackingParams:
             an older one.
         reidentify_m: and only if its cluster's 3-D centroid is within this of one of the older
             object's kept appearances, metres (however long ago that was).
+        position_weight: beyond the paper: d_final also adds this times the distance in metres
+            between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
+            of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
+        inherit_target: beyond the paper: when the target's track goes unseen and a larger
+            cluster covers its last box (≥ 60 %) at its depth (within the 3-D gate), the target
+            follows that cluster's track: a fragment the user clicked, grown into the whole person.
+        merge_hold_s, merge_growth: a cluster whose area is more than ``merge_growth`` times the
+            median area of its object's kept appearances (the object run together with another
+            one, see the module doc) keeps the object alive and its id but adds no appearance, for
+            up to ``merge_hold_s`` after the object's last kept appearance; seconds, None = off (the
+            paper).
     """
 
     match_threshold: float = 0.8
@@ -97,12 +110,16 @@ class TrackingParams:
     reidentify_s: float = 1.0
     reidentify_threshold: float = 0.5
     reidentify_m: float = 0.7
+    merge_hold_s: float | None = None
+    merge_growth: float = 1.8
+    position_weight: float = 1.0
+    inherit_target: bool = True
 
     def __post_init__(self) -> None:
         for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
-                     "gate_m", "gate_mps"):
+                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth"):
             value = getattr(self, name)
-            if value is None and name == "gate_m":
+            if value is None and name in ("gate_m", "merge_hold_s"):
                 continue
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -110,8 +127,14 @@ class TrackingParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not isinstance(self.reidentify, bool):
-            raise ValueError(f"reidentify must be true or false, got {self.reidentify!r}")
+        if isinstance(self.position_weight, bool) or not isinstance(self.position_weight, int | float) \
+                or not 0 <= self.position_weight < math.inf:
+            raise ValueError(f"position_weight must be a number >= 0, got {self.position_weight!r}")
+        if not self.merge_growth > 1:
+            raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
+        for name in ("reidentify", "inherit_target"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
     @classmethod
     def from_mapping(cls, mapping: dict[str, Any]) -> TrackingParams:
@@ -127,9 +150,10 @@ class TrackingParams:
 
 
 class _Appearance:
-    __slots__ = ("bbox", "centroid", "shape", "timestamp")
+    __slots__ = ("area", "bbox", "centroid", "shape", "timestamp")
 
     def __init__(self, observation: Observation, shape: ShapeMask, timestamp: int) -> None:
+        self.area = observation.area
         self.bbox = np.asarray(observation.bbox, dtype=np.float64)
         self.centroid = np.asarray(observation.centroid_m, dtype=np.float64)
         self.shape = shape
@@ -149,6 +173,10 @@ class _Object:
         self.appearances.append(appearance)
         self.last_seen = appearance.timestamp
         self.seen += 1
+
+    def hold(self, timestamp: int) -> None:
+        """Seen inside a merged cluster: kept alive, its appearances untouched."""
+        self.last_seen = max(self.last_seen, timestamp)
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +202,8 @@ class Tracker:
         self.target: int | None = None
         self._last: FrameTracks | None = None
         self.reidentified = 0  # new objects folded into older ones
+        self.held = 0  # clusters taken for merges of several objects
+        self.inherited = 0  # times the target moved on to a larger cluster covering it
 
     # --- matching ----------------------------------------------------------------------------------
     def update(self, observations: Sequence[Observation], timestamp: int) -> FrameTracks:
@@ -195,6 +225,11 @@ class Tracker:
         ids: list[int] = []
         for obs, shape, owner in zip(observations, shapes, owners):
             obj = self._objects.get(owner) if owner is not None else None
+            if obj is not None and self._merged(obj, obs, timestamp):
+                obj.hold(timestamp)
+                ids.append(obj.id)
+                self.held += 1
+                continue
             if obj is None:
                 obj = _Object(self._next_id, p.history, timestamp)
                 self._objects[obj.id] = obj
@@ -203,6 +238,8 @@ class Tracker:
             ids.append(obj.id)
         if p.reidentify:
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
+        if p.inherit_target and self.target is not None and self.target not in ids:
+            self._inherit_target(observations, ids, timestamp)
         return self._publish(list(observations), ids, timestamp)
 
     def _forget(self, now: int) -> None:
@@ -231,11 +268,15 @@ class Tracker:
         if not apps:
             return apps, owner, weight, np.zeros((len(boxes), 0))
         corners = np.stack([a.bbox for a in apps])
-        d_bbox = np.abs(boxes[:, None, :] - corners[None, :, :]).sum(axis=2) * (weight / p.diagonal)
-        if p.gate_m is not None:
+        d_bbox = np.abs(boxes[:, None, :] - corners[None, :, :]).sum(axis=2) / p.diagonal
+        if p.gate_m is not None or p.position_weight:
             where = np.stack([a.centroid for a in apps])
             apart = np.linalg.norm(centroids[:, None, :] - where[None, :, :], axis=2)
-            d_bbox[apart > p.gate_m + p.gate_mps * ages] = np.inf
+            if p.position_weight:
+                d_bbox += p.position_weight * apart
+            if p.gate_m is not None:
+                d_bbox[apart > p.gate_m + p.gate_mps * ages] = np.inf
+        d_bbox *= weight
         return apps, owner, weight, d_bbox
 
     def _match(self, observations: Sequence[Observation], shapes: list[ShapeMask], now: int) -> list[int | None]:
@@ -284,6 +325,42 @@ class Tracker:
                 if choice[j][0] == object_id:
                     choice[j] = best(j, taken)
         return result
+
+    def _merged(self, obj: _Object, obs: Observation, now: int) -> bool:
+        """Whether ``obs``, matched to ``obj``, looks like ``obj`` run together with something else:
+        its area grew past ``merge_growth`` times the median of the kept appearances' areas, and the
+        last kept appearance is at most ``merge_hold_s`` old (a lasting growth is accepted)."""
+        p = self.params
+        if p.merge_hold_s is None or not obj.appearances:
+            return False
+        if now - obj.appearances[-1].timestamp > p.merge_hold_s * TICKS_PER_S:
+            return False
+        return obs.area > p.merge_growth * float(np.median([a.area for a in obj.appearances]))
+
+    def _inherit_target(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
+        """The target's track went unseen in a frame where one larger cluster covers its last box
+        at its depth (a fragment the user picked, now grown into the whole person): follow that
+        cluster's track instead."""
+        p = self.params
+        obj = self._objects.get(self.target) if self.target is not None else None
+        if obj is None or not obj.appearances:
+            return
+        last = obj.appearances[-1]
+        x0, y0, x1, y1 = last.bbox
+        area = max((x1 - x0) * (y1 - y0), 1.0)
+        age = (now - last.timestamp) / TICKS_PER_S
+        reach = (p.gate_m if p.gate_m is not None else 0.5) + p.gate_mps * age
+        best, best_cover = None, 0.6
+        for obs, object_id in zip(observations, ids):
+            bx0, by0, bx1, by1 = obs.bbox
+            cover = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0) / area
+            if cover >= best_cover and obs.area >= last.area \
+                    and math.dist(obs.centroid_m, last.centroid) <= reach:
+                best, best_cover = object_id, cover
+        if best is not None:
+            log.debug("target %d continues as track %d", self.target, best)
+            self.target = best
+            self.inherited += 1
 
     def _reidentify(self, observations: list[Observation], shapes: list[ShapeMask], ids: list[int],
                     now: int) -> list[int]:
@@ -382,23 +459,21 @@ class Tracker:
         return track
 
     def select_pixel(self, u: float, v: float) -> int:
-        """Follow the track of the last frame's cluster that contains pixel (u, v), else the nearest.
+        """Follow the track of the last frame's cluster under pixel (u, v), else the nearest.
 
-        Containment and distance use each cluster's 32×32 mask mapped back into its box, and the
-        pixel's centre (u + 0.5, v + 0.5).
+        Each cluster is scored by the distance from the pixel's centre (u + 0.5, v + 0.5) to its
+        32×32 mask mapped back into its box (0 inside), plus ``SELECT_SIZE_PX`` per unit of the
+        box's side (√area): a mask cell of a large cluster (a wall) spans many pixels and
+        "contains" pixels that belong to a thin person in front of it or to the edge between a
+        person's parts, so, at a similar distance, the smaller cluster wins.
         """
         frame = self._last
         if frame is None or not frame.observations:
             raise SelectionError("no clusters seen yet to select from", "pixel")
-        nearest, nearest_d = 0, math.inf
-        for i, obs in enumerate(frame.observations):
-            d = _pixel_distance(obs, float(u) + 0.5, float(v) + 0.5)
-            if d == 0.0:
-                nearest = i
-                break
-            if d < nearest_d:
-                nearest, nearest_d = i, d
-        self.target = frame.ids[nearest]
+        scores = [_pixel_distance(obs, float(u) + 0.5, float(v) + 0.5)
+                  + SELECT_SIZE_PX * math.sqrt((obs.bbox[2] - obs.bbox[0]) * (obs.bbox[3] - obs.bbox[1]))
+                  for obs in frame.observations]
+        self.target = frame.ids[int(np.argmin(scores))]
         return self.target
 
     def select_none(self) -> None:
