@@ -24,6 +24,9 @@ __all__ = [
 ]
 
 MASK_BYTES = MASK_SIZE * MASK_SIZE // 8
+#: clusters per result at most (a 640×480 frame holds far fewer of ``min_area`` pixels each); more is
+#: refused rather than tracked, so one bad result cannot stall the tracker
+MAX_CLUSTERS = 4096
 
 
 class PayloadError(ValueError):
@@ -74,13 +77,31 @@ def cluster_json(cluster: Cluster) -> dict[str, Any]:
     }
 
 
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a malformed value may be huge)."""
+    if isinstance(value, list | tuple | dict | str | bytes) and len(value) > limit:
+        return f"{type(value).__name__} of {len(value)} items"
+    try:
+        text = repr(value)
+    except ValueError:  # an int of more digits than Python converts to text
+        return f"a {type(value).__name__} too large to show"
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def _finite(v: Any) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond float range
+        return False
+
+
 def _numbers(value: Any, n: int, name: str, integer: bool = False) -> list[float]:
     if not isinstance(value, list | tuple) or len(value) != n:
-        raise PayloadError(f"{name} must be a list of {n} numbers, got {value!r}")
+        raise PayloadError(f"{name} must be a list of {n} numbers, got {_short(value)}")
     kinds = int if integer else int | float
     for v in value:
-        if isinstance(v, bool) or not isinstance(v, kinds) or not math.isfinite(v):
-            raise PayloadError(f"{name} must hold finite {'integers' if integer else 'numbers'}, got {value!r}")
+        if isinstance(v, bool) or not isinstance(v, kinds) or not _finite(v):
+            raise PayloadError(f"{name} must hold finite {'integers' if integer else 'numbers'}, got {_short(value)}")
     return list(value)
 
 
@@ -90,9 +111,13 @@ def parse_clusters(payload: Mapping[str, Any]) -> list[Observation]:
     Raises:
         PayloadError: a missing or malformed field, named in the message (``clusters[i].field``).
     """
+    if not isinstance(payload, Mapping):
+        raise PayloadError(f"a clusters result must be a JSON object, got {type(payload).__name__}")
     items = payload.get("clusters")
     if not isinstance(items, list):
         raise PayloadError(f"clusters must be a list, got {type(items).__name__}")
+    if len(items) > MAX_CLUSTERS:
+        raise PayloadError(f"clusters holds {len(items)} clusters, more than {MAX_CLUSTERS}")
     return [_observation(item, f"clusters[{i}]") for i, item in enumerate(items)]
 
 
@@ -103,11 +128,11 @@ def _observation(item: Any, where: str) -> Observation:
     if missing:
         raise PayloadError(f"{where} lacks {', '.join(missing)}")
     x0, y0, x1, y1 = (int(v) for v in _numbers(item["bbox"], 4, f"{where}.bbox", integer=True))
-    if not (x0 < x1 and y0 < y1):
-        raise PayloadError(f"{where}.bbox must have x0 < x1 and y0 < y1, got {item['bbox']!r}")
+    if not (0 <= x0 < x1 and 0 <= y0 < y1):
+        raise PayloadError(f"{where}.bbox must have 0 <= x0 < x1 and 0 <= y0 < y1, got {item['bbox']!r}")
     area = item["area"]
     if isinstance(area, bool) or not isinstance(area, int) or area < 1:
-        raise PayloadError(f"{where}.area must be a positive integer, got {area!r}")
+        raise PayloadError(f"{where}.area must be a positive integer, got {_short(area)}")
     u, v = (float(c) for c in _numbers(item["centroid_px"], 2, f"{where}.centroid_px"))
     x, y, z = (float(c) for c in _numbers(item["centroid_m"], 3, f"{where}.centroid_m"))
     mask_text = item["mask32"]

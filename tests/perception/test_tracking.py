@@ -1,0 +1,397 @@
+"""Ramey et al.'s tracking (:class:`Tracker`) on synthetic observations built from small masks.
+
+Timestamps are device time in 60 MHz ticks; a frame at 30 fps is 2 000 000 ticks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from kinect_service.perception.clusters import MASK_SIZE
+from kinect_service.perception.hausdorff import d22
+from kinect_service.perception.payload import Observation
+from kinect_service.perception.tracking import (
+    TICKS_PER_S,
+    SelectionError,
+    Tracker,
+    TrackingParams,
+)
+
+FRAME = TICKS_PER_S // 30
+T0 = 7 * TICKS_PER_S  # any device time; nothing may assume it starts at 0
+
+
+def rect_mask() -> np.ndarray:
+    return np.ones((MASK_SIZE, MASK_SIZE), bool)
+
+
+def ellipse_mask() -> np.ndarray:
+    yy, xx = np.mgrid[:MASK_SIZE, :MASK_SIZE] + 0.5
+    return ((xx - 16) / 16) ** 2 + ((yy - 16) / 16) ** 2 <= 1.0
+
+
+def obs(bbox, z: float = 2.0, mask: np.ndarray | None = None, x_m: float | None = None) -> Observation:
+    """A cluster with box ``bbox`` at depth ``z``: its pixel centroid the box centre, its 3-D
+    centroid on the ray through it (a 525 px focal length)."""
+    x0, y0, x1, y1 = bbox
+    mask = rect_mask() if mask is None else mask
+    area = max(1, round(float((x1 - x0) * (y1 - y0) * mask.mean())))
+    u, v = (x0 + x1) / 2, (y0 + y1) / 2
+    x = (u - 320) * z / 525 if x_m is None else x_m
+    return Observation((int(x0), int(y0), int(x1), int(y1)), area, (u, v), (x, (v - 240) * z / 525, z), mask)
+
+
+def shifted(bbox, dx: int = 0, dy: int = 0):
+    x0, y0, x1, y1 = bbox
+    return (x0 + dx, y0 + dy, x1 + dx, y1 + dy)
+
+
+# --- identity over frames -------------------------------------------------------------------------
+def test_a_cluster_moving_a_little_keeps_its_id_over_frames():
+    tracker = Tracker()
+    box = (100, 120, 180, 400)
+    ids = []
+    for k in range(60):
+        frame = tracker.update([obs(shifted(box, 3 * k, k % 3), 2.0 + 0.005 * k, ellipse_mask())], T0 + k * FRAME)
+        ids += frame.ids
+    assert len(set(ids)) == 1
+    assert tracker.live_tracks() == ids[:1]
+    track = tracker.current().tracks[0]
+    assert track["id"] == ids[0] and track["seen"] == 60
+    assert track["age_s"] == pytest.approx(59 / 30, abs=1e-3)  # device time since first seen
+
+
+def test_a_far_away_cluster_starts_a_new_object():
+    tracker = Tracker()
+    left, right = (40, 100, 120, 380), (480, 90, 580, 400)
+    first = tracker.update([obs(left)], T0).ids[0]
+    second = tracker.update([obs(shifted(left, 2)), obs(right, 3.0)], T0 + FRAME).ids
+    assert second[0] == first and second[1] != first
+    # the only cluster jumping across the image is not the same object either
+    t = T0 + 2 * FRAME
+    jumped = tracker.update([obs(shifted(right, 2), 3.0), obs((300, 20, 360, 60), 1.0)], t).ids
+    assert jumped[0] == second[1] and jumped[1] not in (first, second[1])
+
+
+def test_one_object_gets_at_most_one_cluster_per_frame():
+    tracker = Tracker(TrackingParams(reidentify=False))
+    box = (200, 100, 300, 400)
+    first = None
+    for k in range(5):
+        first = tracker.update([obs(box)], T0 + k * FRAME).ids[0]
+    # the object splits in two halves, both close to it in box and depth
+    ids = tracker.update([obs((200, 100, 300, 250)), obs((200, 250, 300, 400))], T0 + 5 * FRAME).ids
+    assert len(set(ids)) == 2 and first in ids
+    # two near-copies of it: one keeps the id, the other is new
+    ids = tracker.update([obs(shifted(box, 1)), obs(shifted(box, -1))], T0 + 6 * FRAME).ids
+    assert len(set(ids)) == 2 and first in ids
+
+
+# --- forgetting in device time ----------------------------------------------------------------------
+@pytest.fixture
+def no_host_clock(monkeypatch):
+    """Any use of the host clock inside the test fails it."""
+    def boom(*_args):
+        raise AssertionError("the tracker read the host clock")
+
+    for name in ("time", "time_ns", "monotonic", "monotonic_ns", "perf_counter", "perf_counter_ns",
+                 "process_time", "process_time_ns"):
+        monkeypatch.setattr(time, name, boom)
+
+
+def test_objects_are_forgotten_after_forget_s_of_device_time_however_fast_update_is_called(no_host_clock):
+    params = TrackingParams(forget_s=2.0)
+    box = (100, 100, 200, 300)
+
+    def seen_then_idle(idle_updates: int, gap_s: float) -> Tracker:
+        tracker = Tracker(params)
+        for k in range(10):
+            tracker.update([obs(box)], T0 + k * FRAME)
+        last = T0 + 9 * FRAME
+        for j in range(1, idle_updates + 1):  # many quick calls or one: only device time counts
+            tracker.update([], last + int(gap_s * TICKS_PER_S * j / idle_updates))
+        return tracker
+
+    for calls in (1, 7, 2000):
+        assert len(seen_then_idle(calls, 1.95).live_tracks()) == 1, calls
+        assert seen_then_idle(calls, 2.05).live_tracks() == [], calls
+
+
+def test_passing_fragments_are_forgotten_sooner(no_host_clock):
+    tracker = Tracker(TrackingParams(forget_s=5.0, tentative_seen=5, tentative_forget_s=0.5))
+    tracker.update([obs((100, 100, 200, 300))], T0)  # seen once: a fragment
+    tracker.update([], T0 + int(0.45 * TICKS_PER_S))
+    assert len(tracker.live_tracks()) == 1
+    tracker.update([], T0 + int(0.55 * TICKS_PER_S))
+    assert tracker.live_tracks() == []
+
+
+def test_a_timestamp_going_back_more_than_forget_s_clears_the_objects():
+    tracker = Tracker(TrackingParams(forget_s=3.0))
+    box = (100, 100, 200, 300)
+    for k in range(10):
+        frame = tracker.update([obs(box)], T0 + 60 * TICKS_PER_S + k * FRAME)
+    old_id = frame.ids[0]
+    tracker.select_track(old_id)
+    now = T0 + 60 * TICKS_PER_S + 9 * FRAME
+    # back by less than forget_s (a late frame): kept
+    assert tracker.update([obs(box)], now - 2 * TICKS_PER_S).ids == [old_id]
+    assert tracker.target == old_id
+    # back by more (a replay that started over): every object and the target are gone
+    frame = tracker.update([obs(box)], now - 10 * TICKS_PER_S)
+    assert frame.ids[0] != old_id
+    assert tracker.live_tracks() == frame.ids
+    assert tracker.target is None and frame.target is None
+
+
+# --- the distance -----------------------------------------------------------------------------------
+def test_age_weighting_makes_an_old_appearance_lose_to_a_recent_one():
+    """A: 10 px off the new cluster but last seen 2 s ago; B: 20 px off, seen one frame ago.
+    Unweighted A is nearer (0.025 against 0.05); weighted by 1 + age/τ (τ = 1 s) A costs 0.075."""
+    cluster = (200, 100, 300, 400)
+
+    def run(tau_s: float) -> tuple[int, int, int]:
+        tracker = Tracker(TrackingParams(tau_s=tau_s, position_weight=0.0, reidentify=False))
+        t = T0
+        for _ in range(10):  # A at 4.5 m
+            a = tracker.update([obs(shifted(cluster, 10), 4.5, x_m=0.0)], t).ids[0]
+            t += FRAME
+        for _ in range(60):  # then B, 2.5 m nearer (outside A's 3-D gate while A is recent), for 2 s
+            b = tracker.update([obs(shifted(cluster, 20), 2.0, x_m=0.0)], t).ids[0]
+            t += FRAME
+        assert a != b and sorted(tracker.live_tracks()) == sorted([a, b])
+        # the new cluster at 2 m, within the gates of both (A's has grown with its age)
+        return a, b, tracker.update([obs(cluster, 2.0, x_m=0.0)], t).ids[0]
+
+    a, b, winner = run(tau_s=1.0)
+    assert winner == b
+    a, b, winner = run(tau_s=1e6)  # practically no age weighting: the better box wins
+    assert winner == a
+
+
+def test_the_match_threshold_is_respected():
+    box = (100, 100, 200, 300)
+
+    def matches(dx: int, threshold: float) -> bool:
+        params = TrackingParams(match_threshold=threshold, gate_m=None, position_weight=0.0, reidentify=False)
+        tracker = Tracker(params)
+        first = tracker.update([obs(box)], T0).ids[0]
+        # same timestamp: age 0, weight 1; identical masks: d22 = 0; d_final = 2·dx / 800
+        return tracker.update([obs(shifted(box, dx))], T0).ids[0] == first
+
+    assert math.hypot(640, 480) == 800
+    assert matches(116, 0.3)  # 0.29
+    assert not matches(124, 0.3)  # 0.31
+    assert matches(300, 0.8)  # 0.75
+    assert not matches(340, 0.8)  # 0.85
+
+
+def test_position_weight_picks_of_two_equally_fitting_objects_the_one_at_the_clusters_depth():
+    cluster = (200, 100, 300, 400)
+    params = TrackingParams(gate_m=None, reidentify=False)  # no gate: the position term alone decides
+    for depth in (2.0, 2.6):
+        tracker = Tracker(params)
+        near, far = tracker.update([obs(shifted(cluster, -4), 2.0, x_m=0.0), obs(shifted(cluster, 4), 2.6, x_m=0.0)],
+                                   T0).ids
+        assert near != far
+        winner = tracker.update([obs(cluster, depth, x_m=0.0)], T0 + FRAME).ids[0]
+        assert winner == (near if depth == 2.0 else far), depth
+
+
+# --- the early stop against an exhaustive search ---------------------------------------------------
+def _reference_assignment(params: TrackingParams, history: dict[int, list[tuple[Observation, int]]],
+                          observations: list[Observation], now: int) -> list[int | None]:
+    """Every cluster against every kept appearance of every object, no early stop; pairs taken
+    greedily by increasing d_final, each object once, only below the threshold."""
+    diag = math.hypot(params.width, params.height)
+    cost: dict[tuple[int, int], float] = {}
+    for i, o in enumerate(observations):
+        for object_id, apps in history.items():
+            best = math.inf
+            for a, t in apps[-params.history:]:
+                age = max(now - t, 0) / TICKS_PER_S
+                weight = 1 + age / params.tau_s
+                apart = math.dist(o.centroid_m, a.centroid_m)
+                if params.gate_m is not None and apart > params.gate_m + params.gate_mps * age:
+                    continue
+                rough = sum(abs(p - q) for p, q in zip(o.bbox, a.bbox)) / diag + params.position_weight * apart
+                best = min(best, weight * rough + weight * d22(o.mask, a.mask) / MASK_SIZE)
+            cost[i, object_id] = best
+    result: list[int | None] = [None] * len(observations)
+    taken: set[int] = set()
+    for (i, object_id), d in sorted(cost.items(), key=lambda kv: kv[1]):
+        if d >= params.match_threshold:
+            break
+        if result[i] is None and object_id not in taken:
+            result[i] = object_id
+            taken.add(object_id)
+    return result
+
+
+def _random_mask(rng: np.random.Generator) -> np.ndarray:
+    yy, xx = np.mgrid[:MASK_SIZE, :MASK_SIZE] + 0.5
+    cx, cy, rx, ry = rng.uniform(10, 22), rng.uniform(10, 22), rng.uniform(6, 18), rng.uniform(6, 18)
+    mask = ((xx - cx) / rx) ** 2 + ((yy - cy) / ry) ** 2 <= 1.0
+    mask ^= rng.random(mask.shape) < 0.05
+    if not mask.any():
+        mask[16, 16] = True
+    return mask
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_early_stop_gives_the_same_matches_as_an_exhaustive_search(seed):
+    rng = np.random.default_rng(seed)
+    # large history, nothing forgotten: an object's appearances are all the clusters it was given
+    params = TrackingParams(history=1000, forget_s=1000.0, tentative_seen=1, reidentify=False, inherit_target=False,
+                            tau_s=float(rng.uniform(0.3, 3.0)), match_threshold=float(rng.uniform(0.3, 1.2)),
+                            position_weight=float(rng.choice([0.0, 1.0])),
+                            gate_m=None if seed % 3 == 0 else 0.5)
+    tracker = Tracker(params)
+    history: dict[int, list[tuple[Observation, int]]] = {}
+    bases = [(int(rng.integers(0, 500)), int(rng.integers(0, 350)), float(rng.uniform(1.0, 5.0))) for _ in range(8)]
+    t = T0
+    compared = matched = 0
+    for _frame in range(25):
+        t += int(rng.integers(1, 12)) * FRAME
+        observations = []
+        for x, y, z in (bases[j] for j in rng.choice(len(bases), int(rng.integers(1, 7)), replace=False)):
+            x0, y0 = x + int(rng.integers(-30, 31)), y + int(rng.integers(-30, 31))
+            w, h = int(rng.integers(20, 140)), int(rng.integers(20, 130))
+            x0, y0 = min(max(x0, 0), 639 - w), min(max(y0, 0), 479 - h)
+            observations.append(obs((x0, y0, x0 + w, y0 + h), z + float(rng.normal(0, 0.2)), _random_mask(rng)))
+        expected = _reference_assignment(params, history, observations, t)
+        ids = tracker.update(observations, t).ids
+        assert len(set(ids)) == len(ids)  # one cluster per object
+        for i, (want, got) in enumerate(zip(expected, ids)):
+            if want is None:
+                assert got not in history, f"cluster {i} matched {got}; the exhaustive search found no match"
+            else:
+                assert got == want, f"cluster {i}: {got}, the exhaustive search {want}"
+                matched += 1
+            compared += 1
+            history.setdefault(got, []).append((observations[i], t))
+    assert matched >= 10 and compared - matched >= 5  # the scenes exercise both outcomes
+
+
+# --- selection --------------------------------------------------------------------------------------
+def test_select_track_refuses_an_unknown_id():
+    tracker = Tracker()
+    track = tracker.update([obs((10, 10, 100, 100))], T0).ids[0]
+    for bad in (track + 1, -1, True, "1", None, 1.0 * track):
+        with pytest.raises(SelectionError) as err:
+            tracker.select_track(bad)
+        assert err.value.field == "track"
+    assert tracker.target is None
+    assert tracker.select_track(track) == track and tracker.target == track
+
+
+def test_select_pixel_with_no_clusters_is_refused():
+    tracker = Tracker()
+    with pytest.raises(SelectionError) as err:
+        tracker.select_pixel(10, 10)
+    assert err.value.field == "pixel"
+    tracker.update([], T0)
+    with pytest.raises(SelectionError) as err:
+        tracker.select_pixel(10, 10)
+    assert err.value.field == "pixel"
+
+
+def test_select_pixel_inside_a_cluster_picks_it_in_empty_space_the_nearest():
+    tracker = Tracker()
+    left, right = (50, 100, 150, 400), (400, 80, 520, 420)
+    a, b = tracker.update([obs(left, 2.0, ellipse_mask()), obs(right, 3.0)], T0).ids
+    assert tracker.select_pixel(100, 250) == a and tracker.target == a
+    assert tracker.select_pixel(450, 300) == b
+    assert tracker.select_pixel(170, 250) == a  # 20 px right of A, 230 px left of B
+    assert tracker.select_pixel(380, 50) == b
+    # an ellipse's empty box corner is outside its mask: the distance is to the mask, not the box
+    tracker = Tracker()
+    _, rect = tracker.update([obs((100, 100, 228, 228), 2.0, ellipse_mask()), obs((236, 100, 300, 228), 2.0)], T0).ids
+    assert tracker.select_pixel(226, 102) == rect  # in the ellipse's box corner, 23 px off it, 10 px off the rectangle
+
+
+def test_select_pixel_on_a_thin_cluster_in_front_of_a_wall_picks_the_thin_one():
+    """The wall's 32×32 mask (20×15 px cells) also covers the pixels of the thin pole in front of it."""
+    tracker = Tracker()
+    wall = obs((0, 0, 640, 480), 4.0)
+    pole = obs((300, 60, 308, 460), 1.5)
+    wall_id, pole_id = tracker.update([wall, pole], T0).ids
+    assert tracker.select_pixel(303, 250) == pole_id
+    assert tracker.select_pixel(100, 250) == wall_id  # the wall elsewhere
+
+
+def test_target_json():
+    tracker = Tracker()
+    assert tracker.target_json() == {"track": None, "position_m": None}
+    a, b = tracker.update([obs((50, 100, 150, 400), 2.0), obs((400, 80, 520, 420), 3.0)], T0).ids
+    tracker.select_track(b)
+    target = tracker.target_json()
+    assert set(target) == {"track", "position_m"}
+    assert target["track"] == b
+    assert isinstance(target["position_m"], list) and len(target["position_m"]) == 3
+    assert target["position_m"] == pytest.approx(list(tracker.current().observations[1].centroid_m))
+    frame = tracker.update([obs((400, 80, 520, 420), 3.0)], T0 + FRAME)
+    assert frame.target == b and frame.target_position == pytest.approx(frame.observations[0].centroid_m)
+    # the target unseen in this frame: the track stays selected, without a position
+    frame = tracker.update([obs((50, 100, 150, 400), 2.0)], T0 + 2 * FRAME)
+    assert frame.ids == [a]
+    assert tracker.target_json() == {"track": b, "position_m": None}
+    tracker.select_none()
+    assert tracker.target_json() == {"track": None, "position_m": None}
+
+
+# --- the target follows a fragment grown into the whole --------------------------------------------
+def _fragment_then_whole(whole_z: float, inherit: bool = True) -> tuple[int, int, int, Tracker]:
+    """A head (the target) and the body below it as two tracks at 2 m, then one cluster covering both."""
+    head, body = (300, 100, 340, 150), (285, 150, 355, 400)
+    tracker = Tracker(TrackingParams(inherit_target=inherit))
+    t = T0
+    for _ in range(10):
+        head_id, body_id = tracker.update([obs(head, 2.0, ellipse_mask()), obs(body, whole_z)], t).ids
+        t += FRAME
+    tracker.select_track(head_id)
+    frame = tracker.update([obs((285, 100, 355, 400), whole_z)], t)
+    assert frame.ids == [body_id]  # the whole matches the body's track
+    return head_id, body_id, frame.target, tracker
+
+
+def test_the_target_follows_a_larger_cluster_covering_its_last_box_at_its_depth():
+    head_id, body_id, target, tracker = _fragment_then_whole(2.05)
+    assert target == body_id and tracker.target_json()["track"] == body_id
+    assert tracker.target_json()["position_m"] is not None
+    head_id, body_id, target, _ = _fragment_then_whole(2.05, inherit=False)
+    assert target == head_id
+
+
+def test_the_target_does_not_follow_a_covering_cluster_a_metre_nearer():
+    head_id, body_id, target, tracker = _fragment_then_whole(1.0)
+    assert target == head_id and head_id in tracker.live_tracks()
+    assert tracker.target_json() == {"track": head_id, "position_m": None}
+
+
+# --- parameters -------------------------------------------------------------------------------------
+def test_tracking_params_from_mapping_refuses_unknown_keys():
+    with pytest.raises(ValueError, match="tau"):
+        TrackingParams.from_mapping({"tau": 1.0})
+    with pytest.raises(ValueError, match="match_treshold"):
+        TrackingParams.from_mapping({"match_threshold": 0.7, "match_treshold": 0.7})
+    assert TrackingParams.from_mapping({}) == TrackingParams()
+    assert TrackingParams.from_mapping({"tau_s": 2, "gate_m": None}).tau_s == 2
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("match_threshold", 0), ("match_threshold", -0.5), ("match_threshold", "0.8"), ("match_threshold", math.nan),
+    ("tau_s", 0.0), ("tau_s", True), ("tau_s", math.inf), ("forget_s", -1), ("forget_s", None),
+    ("tentative_forget_s", 0), ("history", 0), ("history", 2.5), ("history", True), ("width", 0), ("height", "480"),
+    ("tentative_seen", 0), ("gate_m", 0.0), ("gate_mps", -1.0), ("gate_mps", None), ("reidentify", "yes"),
+    ("reidentify", 1), ("inherit_target", None), ("position_weight", -0.1), ("position_weight", math.nan),
+    ("position_weight", False), ("merge_hold_s", 0), ("merge_growth", 1.0), ("merge_growth", 0.5),
+    ("reidentify_m", 0), ("reidentify_threshold", -1), ("reidentify_s", "1"),
+])
+def test_tracking_params_refuse_bad_values_naming_the_field(name, value):
+    with pytest.raises(ValueError, match=name):
+        TrackingParams.from_mapping({name: value})
