@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: venv
-	$(BIN)/kinectd stream --device emu://pattern --duration 6
+	$(BIN)/kinectd demo --duration 20 --view-port 0
 
 test: venv
 	$(BIN)/python -m pytest -q

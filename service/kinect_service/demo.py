@@ -27,6 +27,8 @@ from .zenoh_setup import ZenohOptions, open_client
 
 __all__ = ["Demo"]
 
+PERSON_F_PX = 580.0  # the Kinect depth camera's focal length, roughly: pixels → metres at a depth
+
 
 def _free_endpoint() -> str:
     with socket.socket() as s:
@@ -48,6 +50,9 @@ class Demo:
         self._target: dict[str, Any] | None = None
         self._status: dict[str, Any] = {}
         self._lock = threading.Lock()
+        self._tracks: list[dict[str, Any]] = []
+        self.picked: int | None = None  # the track the demo picked as the target (None: not yet)
+        self._lost_since: float | None = None
 
     def _spawn(self, name: str, *args: str, stdout: int = subprocess.DEVNULL) -> subprocess.Popen:
         proc = subprocess.Popen([sys.executable, "-m", "kinect_service.cli", *args], stdout=stdout,
@@ -91,6 +96,7 @@ class Demo:
             session.declare_subscriber(keys.results(self.worker_kind), self._on_result),
             session.declare_subscriber(keys.status, self._on_status),
             session.declare_subscriber(keys.target, self._on_target),
+            session.declare_subscriber(keys.tracks, self._on_tracks),
         ]
         self.keys = keys
         return keys
@@ -105,6 +111,45 @@ class Demo:
     def _on_status(self, sample: zenoh.Sample) -> None:
         with self._lock:
             self._status = json.loads(sample.payload.to_bytes())
+
+    def _on_tracks(self, sample: zenoh.Sample) -> None:
+        tracks = json.loads(sample.payload.to_bytes()).get("tracks", [])
+        with self._lock:
+            self._tracks = tracks
+
+    def pick_target(self) -> int | None:
+        """When nobody has chosen a target, or the target has been gone for 3 s: select the nearest person-sized track (its box
+        1.3–2.1 m tall and 0.25–1.2 m wide at its depth, seen ≥ 30 times) so the status line has a
+        position to show. A click in the viewer changes it."""
+        if self.worker_kind != "clusters":
+            return None
+        with self._lock:
+            tracks, target = list(self._tracks), self._target
+        if target and target.get("track") is not None:
+            self.picked = target["track"]
+            self._lost_since = None
+            return None
+        if self.picked is not None:  # the target was lost (or cleared): pick again after 3 s
+            now = time.monotonic()
+            self._lost_since = self._lost_since or now
+            if now - self._lost_since < 3.0:
+                return None
+        def size_m(t: dict[str, Any]) -> tuple[float, float]:
+            x0, y0, x1, y1 = t["bbox"]
+            z = t["position_m"][2]
+            return (x1 - x0) * z / PERSON_F_PX, (y1 - y0) * z / PERSON_F_PX
+
+        people = [t for t in tracks if t.get("seen", 0) >= 30 and 0.25 <= size_m(t)[0] <= 1.2
+                  and 1.3 <= size_m(t)[1] <= 2.1]
+        if not people:
+            return None
+        best = min(people, key=lambda t: t["position_m"][2])
+        for reply in self.session.get(self.keys.tracker_select, payload=json.dumps({"track": best["id"]}), timeout=5.0):
+            if reply.ok is not None:
+                self.picked = best["id"]
+                self._lost_since = None
+                return self.picked
+        return None
 
     def _on_target(self, sample: zenoh.Sample) -> None:
         with self._lock:
@@ -179,6 +224,10 @@ def run(scene: str, duration: float | None, workers: int, worker_kind: str, view
                 print(f"kinectd demo: {problem}", file=sys.stderr)
                 code = 1
                 break
+            picked = demo.pick_target()
+            if picked is not None:
+                print(f"kinectd demo: following track {picked} (the nearest person in view, as no target was "
+                      f"selected or it was lost; click one in the viewer to choose)", flush=True)
             print(demo.line(), flush=True)
             if duration is not None and time.monotonic() - started >= duration:
                 break

@@ -86,9 +86,9 @@ class TrackingParams:
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
-        inherit_target: beyond the paper: when the target's track goes unseen and a larger
-            cluster covers its last box (≥ 60 %) at its depth (within the 3-D gate), the target
-            follows that cluster's track: a fragment the user clicked, grown into the whole person.
+        inherit_target: beyond the paper: when a larger cluster covers the target's box (≥ 60 %)
+            at its depth (within the 3-D gate), the target follows that cluster's track: a fragment
+            the user clicked, grown into (or lying on) the whole person.
         merge_hold_s, merge_growth: a cluster whose area is more than ``merge_growth`` times the
             median area of its object's kept appearances (the object run together with another
             one, see the module doc) keeps the object alive and its id but adds no appearance, for
@@ -238,7 +238,7 @@ class Tracker:
             ids.append(obj.id)
         if p.reidentify:
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
-        if p.inherit_target and self.target is not None and self.target not in ids:
+        if p.inherit_target and self.target is not None:
             self._inherit_target(observations, ids, timestamp)
         return self._publish(list(observations), ids, timestamp)
 
@@ -338,24 +338,29 @@ class Tracker:
         return obs.area > p.merge_growth * float(np.median([a.area for a in obj.appearances]))
 
     def _inherit_target(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
-        """The target's track went unseen in a frame where one larger cluster covers its last box
-        at its depth (a fragment the user picked, now grown into the whole person): follow that
-        cluster's track instead."""
+        """Follow the whole when the target is a part: when one cluster of another track covers
+        ≥ 60 % of the target's box at its depth (within the 3-D gate) and is larger than it — larger
+        than its last appearance when the target went unseen in this frame, at least twice its area
+        when the target was seen — the target becomes that cluster's track (a fragment the user
+        picked, grown into, or lying on, the whole person)."""
         p = self.params
         obj = self._objects.get(self.target) if self.target is not None else None
         if obj is None or not obj.appearances:
             return
         last = obj.appearances[-1]
+        seen = self.target in ids
         x0, y0, x1, y1 = last.bbox
         area = max((x1 - x0) * (y1 - y0), 1.0)
         age = (now - last.timestamp) / TICKS_PER_S
         reach = (p.gate_m if p.gate_m is not None else 0.5) + p.gate_mps * age
+        needed = 2.0 * last.area if seen else last.area
         best, best_cover = None, 0.6
         for obs, object_id in zip(observations, ids):
+            if object_id == self.target:
+                continue
             bx0, by0, bx1, by1 = obs.bbox
             cover = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0) / area
-            if cover >= best_cover and obs.area >= last.area \
-                    and math.dist(obs.centroid_m, last.centroid) <= reach:
+            if cover >= best_cover and obs.area >= needed and math.dist(obs.centroid_m, last.centroid) <= reach:
                 best, best_cover = object_id, cover
         if best is not None:
             log.debug("target %d continues as track %d", self.target, best)

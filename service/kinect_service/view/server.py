@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
 import struct
 import threading
 import time
@@ -36,6 +37,8 @@ import depth_codecs
 from kinect_driver.depth import Calibration
 
 from ..keys import Keys
+from ..perception.clusters import MASK_SIZE
+from ..perception.payload import decode_mask32
 from ..worker import find_service
 from ..zenoh_setup import ZenohOptions, open_client
 
@@ -48,6 +51,7 @@ DEPTH_RANGE_MM = (500.0, 5000.0)
 JPEG_QUALITY = 80
 RECENT = 120  # frames of clusters/tracks kept for resolving clicks against what the user saw
 CONTROL_VERBS = ("tilt", "led", "mode", "codec")
+BACKGROUND_SHARE = 0.4  # a cluster whose box covers more of the image than this is background to a click
 
 
 class _Sources:
@@ -64,6 +68,19 @@ class _Sources:
         self.workers: dict[str, dict[str, Any]] = {}
         self.latency: dict[str, list[float]] = {}  # worker -> recent capture→worker ms
         self.arrivals = 0
+
+    def overlay_at(self, seq: int | None) -> tuple[list[dict], list[dict] | None]:
+        """The clusters and tracks drawn on frame ``seq`` (and a click on it resolved against): those of
+        the newest frame at or before it that has tracks, else the newest clusters alone. Hold
+        ``lock``."""
+        table = self.tracks
+        candidates = [s for s in table if seq is None or s <= seq]
+        if candidates:
+            at = max(candidates)
+            clusters = self.clusters.get(at)
+            if clusters is not None:
+                return clusters, table[at]
+        return _at_or_before(self.clusters, seq) or [], None
 
     def remember(self, table: OrderedDict[int, list[dict]], seq: int, items: list[dict]) -> None:
         table[seq] = items
@@ -220,10 +237,7 @@ class Viewer:
     def _overlay(self, stream: str, frame: depth_codecs.Decoded) -> dict[str, Any]:
         src = self.sources
         with src.lock:
-            clusters = src.clusters.get(frame.seq)
-            if clusters is None and src.clusters:
-                clusters = src.clusters[next(reversed(src.clusters))]
-            tracks = src.latest_tracks or {}
+            clusters, tracks = src.overlay_at(frame.seq)
             workers = dict(src.workers)
             latency = {w: _median(v) for w, v in src.latency.items() if v}
             status, target = src.status, src.target
@@ -231,24 +245,39 @@ class Viewer:
             "seq": frame.seq, "timestamp": frame.timestamp, "stream": stream, "units": frame.units,
             "w": int(frame.array.shape[1]), "h": int(frame.array.shape[0]),
             "t_capture_ms": (frame.host_time_ns or 0) / 1e6, "t_send_ms": time.time() * 1000,
-            "clusters": [{"bbox": c.get("bbox"), "area": c.get("area")} for c in clusters or []],
-            "tracks": [{"id": t.get("id"), "bbox": t.get("bbox")} for t in tracks.get("tracks", [])],
+            "clusters": [{"bbox": c.get("bbox"), "area": c.get("area"), "centroid_px": c.get("centroid_px")}
+                         for c in clusters or []],
+            "tracks": [{"id": t.get("id"), "bbox": t.get("bbox")} for t in tracks or []],
             "target": target, "status": status, "workers": workers, "latency_ms": latency,
         }
 
     # --- clicks and controls -----------------------------------------------------------------------
     def resolve_click(self, u: float, v: float, seq: int | None) -> dict[str, Any]:
-        """The selection a click means, judged against the frame the user saw."""
+        """The selection a click means, judged against the frame the user saw.
+
+        Of the clusters of that frame whose 32×32 mask covers the pixel (their box when the mask is
+        missing), the smallest wins; clusters whose box covers more than ``BACKGROUND_SHARE`` of
+        the image (walls, the floor) count as background. A hit whose track is known for that frame
+        selects the track, one without selects by pixel; background clears the target.
+        """
         with self.sources.lock:
-            tracks = _at_or_before(self.sources.tracks, seq)
-            clusters = _at_or_before(self.sources.clusters, seq)
-        for track in tracks or []:
-            if _inside(track.get("bbox"), u, v):
-                return {"track": track["id"]}
-        for cluster in clusters or []:
-            if _inside(cluster.get("bbox"), u, v):
-                return {"pixel": [int(u), int(v)]}
-        return {"none": True}
+            clusters, tracks = self.sources.overlay_at(seq)
+        image_area = 640 * 480
+        best, best_area = None, math.inf
+        for i, cluster in enumerate(clusters):
+            bbox = cluster.get("bbox")
+            if not _inside(bbox, u, v):
+                continue
+            area = (bbox[2] - bbox[0]) * (bbox[3] - bbox[1])
+            if area > BACKGROUND_SHARE * image_area or not _on_mask(cluster, u, v):
+                continue
+            if area < best_area:
+                best, best_area = i, area
+        if best is None:
+            return {"none": True}
+        if tracks is not None and len(tracks) == len(clusters):  # tracks[i] is the track of clusters[i]
+            return {"track": tracks[best]["id"]}
+        return {"pixel": [int(u), int(v)]}
 
     def select(self, u: float, v: float, seq: int | None) -> dict[str, Any]:
         request = self.resolve_click(u, v, seq)
@@ -297,7 +326,11 @@ class Viewer:
                     message = json.loads(msg.data)
                 except ValueError:
                     continue
-                await self._handle(client, message)
+                try:
+                    await self._handle(client, message)
+                except Exception as err:  # one bad message must not end the page's connection
+                    log.exception("viewer: message %r failed", message)
+                    await client.send_json({"type": "notice", "text": f"the viewer failed on that: {err}"})
         finally:
             self._clients.discard(client)
             pump.cancel()
@@ -401,6 +434,21 @@ class _Client:
 
 def _inside(bbox: Any, u: float, v: float) -> bool:
     return bool(bbox) and bbox[0] <= u < bbox[2] and bbox[1] <= v < bbox[3]
+
+
+def _on_mask(cluster: dict[str, Any], u: float, v: float) -> bool:
+    """Whether pixel (u, v), inside the cluster's box, falls on a set cell of its mask32 (True
+    when the cluster carries no readable mask)."""
+    try:
+        mask = decode_mask32(cluster["mask32"])
+    except (KeyError, TypeError, ValueError):
+        return True
+    x0, y0, x1, y1 = cluster["bbox"]
+    if not _inside(cluster["bbox"], u, v):
+        return False
+    col = min(int((u - x0) * MASK_SIZE / max(x1 - x0, 1)), MASK_SIZE - 1)
+    row = min(int((v - y0) * MASK_SIZE / max(y1 - y0, 1)), MASK_SIZE - 1)
+    return bool(mask[row, col])
 
 
 def _at_or_before(table: OrderedDict[int, list[dict]], seq: int | None) -> list[dict] | None:
