@@ -52,6 +52,10 @@ log = logging.getLogger(__name__)
 TICKS_PER_S = 60_000_000  # the Kinect's device clock
 #: pixel selection: score added per pixel of a cluster's box side (see Tracker.select_pixel)
 SELECT_SIZE_PX = 0.05
+#: target inheritance: the covering cluster's box is at most this many times the target's box, and
+#: covers at most this share of the image (walls and floors are not the rest of a person)
+INHERIT_MAX_GROWTH = 20.0
+INHERIT_MAX_SHARE = 0.4
 
 
 class SelectionError(LookupError):
@@ -333,8 +337,11 @@ class Tracker:
         p = self.params
         if p.merge_hold_s is None or not obj.appearances:
             return False
-        if now - obj.appearances[-1].timestamp > p.merge_hold_s * TICKS_PER_S:
+        last = obj.appearances[-1]
+        if now - last.timestamp > p.merge_hold_s * TICKS_PER_S:
             return False
+        if _at_border(obs.bbox, p) or _at_border(last.bbox, p):
+            return False  # entering or leaving the image: growing is normal there
         return obs.area > p.merge_growth * float(np.median([a.area for a in obj.appearances]))
 
     def _inherit_target(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
@@ -342,7 +349,9 @@ class Tracker:
         ≥ 60 % of the target's box at its depth (within the 3-D gate) and is larger than it — larger
         than its last appearance when the target went unseen in this frame, at least twice its area
         when the target was seen — the target becomes that cluster's track (a fragment the user
-        picked, grown into, or lying on, the whole person)."""
+        picked, grown into, or lying on, the whole person). Clusters whose box is more than
+        ``INHERIT_MAX_GROWTH`` times the target's, or covers more than ``INHERIT_MAX_SHARE`` of the
+        image, do not count."""
         p = self.params
         obj = self._objects.get(self.target) if self.target is not None else None
         if obj is None or not obj.appearances:
@@ -360,6 +369,9 @@ class Tracker:
                 continue
             bx0, by0, bx1, by1 = obs.bbox
             cover = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0) / area
+            box_area = (bx1 - bx0) * (by1 - by0)
+            if box_area > INHERIT_MAX_GROWTH * area or box_area > INHERIT_MAX_SHARE * p.width * p.height:
+                continue  # a wall or the floor behind the target, not the rest of it
             if cover >= best_cover and obs.area >= needed and math.dist(obs.centroid_m, last.centroid) <= reach:
                 best, best_cover = object_id, cover
         if best is not None:
@@ -483,6 +495,11 @@ class Tracker:
 
     def select_none(self) -> None:
         self.target = None
+
+
+def _at_border(bbox: Any, p: TrackingParams) -> bool:
+    x0, y0, x1, y1 = bbox
+    return x0 <= 1 or y0 <= 1 or x1 >= p.width - 1 or y1 >= p.height - 1
 
 
 def _pixel_distance(obs: Observation, u: float, v: float) -> float:
