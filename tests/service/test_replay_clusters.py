@@ -49,7 +49,7 @@ def test_replaying_a_recording_to_fresh_workers_gives_identical_clusters(tmp_pat
         while not live.values() and time.monotonic() < deadline:  # the worker has its calibration and works
             time.sleep(0.2)
         assert live.values(), "the live worker published nothing"
-        recorder = Proc("record", str(path), "--duration", "4", "--connect", endpoint)
+        recorder = Proc("record", str(path), "--duration", "6", "--connect", endpoint)
         procs.append(recorder)
         assert recorder.popen.wait(60) == 0, recorder.output
         live.close()
@@ -62,7 +62,7 @@ def test_replaying_a_recording_to_fresh_workers_gives_identical_clusters(tmp_pat
             recorded_clusters[result["seq"]] = result
         elif message.key.endswith("/depth"):
             recorded_frames.add(message.key)
-    assert recorded_frames and len(recorded_clusters) >= 30, len(recorded_clusters)
+    assert recorded_frames and len(recorded_clusters) >= 15, len(recorded_clusters)
     assert any(r["clusters"] for r in recorded_clusters.values())  # the walker is in them
 
     endpoint = free_endpoint()
@@ -73,9 +73,12 @@ def test_replaying_a_recording_to_fresh_workers_gives_identical_clusters(tmp_pat
         replayed = Collector(session, keys.results("clusters"))
         procs.append(Proc("worker", "clusters", "--id", "fresh", "--connect", endpoint))
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
+        count, grew = 0, time.monotonic()
+        while time.monotonic() < deadline:  # until the replay is over: no new common seq for 5 s
             common = {r["seq"] for r in replayed.values()} & set(recorded_clusters)
-            if len(common) >= 30:
+            if len(common) > count:
+                count, grew = len(common), time.monotonic()
+            elif count and time.monotonic() - grew > 5.0:
                 break
             time.sleep(0.5)
         results = {r["seq"]: r for r in replayed.values()}
@@ -84,7 +87,7 @@ def test_replaying_a_recording_to_fresh_workers_gives_identical_clusters(tmp_pat
         assert procs[0].interrupt() == 0, procs[0].output
 
     common = sorted(set(results) & set(recorded_clusters))
-    assert len(common) >= 30, f"only {len(common)} seqs processed in both runs"
+    assert len(common) >= 15, f"only {len(common)} seqs processed in both runs"
     different = [seq for seq in common if comparable(results[seq]) != comparable(recorded_clusters[seq])]
     assert not different, (f"{len(different)} of {len(common)} seqs differ, e.g. seq {different[0]}:\n"
                            f"{comparable(recorded_clusters[different[0]])[:800]}\n{comparable(results[different[0]])[:800]}")

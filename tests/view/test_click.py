@@ -31,9 +31,11 @@ CLICK_JS = """([where, pick]) => {
     // in one task, so the frame on screen cannot change between choosing the pixel and clicking it
     const canvas = document.getElementById('view');
     const meta = viewerStats.lastMeta;
-    // the person: its cluster's centroid (the overlay's tracks and clusters are of the same frame)
+    // the person's chest: its cluster's centroid column (on the torso, whatever the arms do) at 30 %
+    // of its height (the overlay's tracks and clusters are of the same frame)
     const [u, v] = where === 'person' ? (() => { const b = meta.tracks.find(eval(pick)).bbox;
-        return meta.clusters.find(c => c.bbox.every((x, i) => x === b[i])).centroid_px; })() : where;
+        const c = meta.clusters.find(c => c.bbox.every((x, i) => x === b[i]));
+        return [c.centroid_px[0], b[1] + 0.3 * (b[3] - b[1])]; })() : where;   // the chest
     const r = canvas.getBoundingClientRect();
     canvas.dispatchEvent(new MouseEvent('click', {bubbles: true, clientX: r.left + (u + 0.5) * r.width / canvas.width,
                                                   clientY: r.top + (v + 0.5) * r.height / canvas.height}));
@@ -42,7 +44,7 @@ CLICK_JS = """([where, pick]) => {
 
 
 def click(page: Page, where):
-    """Click the person (its cluster's centroid) or image pixel ``where`` on the frame on screen."""
+    """Click the person (its chest) or image pixel ``where`` on the frame on screen."""
     return page.evaluate(CLICK_JS, [where, PERSON])
 
 

@@ -87,12 +87,16 @@ class TrackingParams:
             an older one.
         reidentify_m: and only if its cluster's 3-D centroid is within this of one of the older
             object's kept appearances, metres (however long ago that was).
+        reidentify_overlap_s: and only if the two were seen together for at most this long (the
+            vanishing and the emerging part of one person overlap briefly; two people do not).
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
         inherit_target: beyond the paper: when a larger cluster covers the target's box (≥ 60 %)
             at its depth (within the 3-D gate), the target follows that cluster's track: a fragment
-            the user clicked, grown into (or lying on) the whole person.
+            the user clicked, grown into (or lying on) the whole person. Only for ``inherit_s``
+            seconds after a selection: later, a cluster covering the target is someone walking
+            into them, not the rest of them.
         merge_hold_s, merge_growth: a cluster whose area is more than ``merge_growth`` times the
             median area of its object's kept appearances (the object run together with another
             one, see the module doc) keeps the object alive and its id but adds no appearance, for
@@ -114,14 +118,19 @@ class TrackingParams:
     reidentify_s: float = 1.0
     reidentify_threshold: float = 0.5
     reidentify_m: float = 0.7
+    reidentify_overlap_s: float = 0.2
     merge_hold_s: float | None = None
     merge_growth: float = 1.8
     position_weight: float = 1.0
     inherit_target: bool = True
+    inherit_s: float = 2.0
 
     def __post_init__(self) -> None:
+        if isinstance(self.reidentify_overlap_s, bool) or not isinstance(self.reidentify_overlap_s, int | float) \
+                or not 0 <= self.reidentify_overlap_s < math.inf:
+            raise ValueError(f"reidentify_overlap_s must be a number of seconds >= 0, got {self.reidentify_overlap_s!r}")
         for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
-                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth"):
+                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth", "inherit_s"):
             value = getattr(self, name)
             if value is None and name in ("gate_m", "merge_hold_s"):
                 continue
@@ -208,6 +217,7 @@ class Tracker:
         self.reidentified = 0  # new objects folded into older ones
         self.held = 0  # clusters taken for merges of several objects
         self.inherited = 0  # times the target moved on to a larger cluster covering it
+        self._selected_at: int | None = None  # device time of the last selection
 
     # --- matching ----------------------------------------------------------------------------------
     def update(self, observations: Sequence[Observation], timestamp: int) -> FrameTracks:
@@ -242,7 +252,8 @@ class Tracker:
             ids.append(obj.id)
         if p.reidentify:
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
-        if p.inherit_target and self.target is not None:
+        if p.inherit_target and self.target is not None and self._selected_at is not None \
+                and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
             self._inherit_target(observations, ids, timestamp)
         return self._publish(list(observations), ids, timestamp)
 
@@ -397,7 +408,11 @@ class Tracker:
         pairs: list[tuple[float, int, int]] = []
         for i in young:
             newcomer = self._objects[ids[i]]
-            older = [o for o in self._objects.values() if o.id not in seen_now and o.first_seen < newcomer.first_seen]
+            # two objects seen together for longer than reidentify_overlap_s are two things (a passer
+            # who walked into the target is not the target coming back)
+            overlap = p.reidentify_overlap_s * TICKS_PER_S
+            older = [o for o in self._objects.values() if o.id not in seen_now and o.first_seen < newcomer.first_seen
+                     and o.last_seen - newcomer.first_seen <= overlap]
             apps = [a for o in older for a in o.appearances]
             if not apps:
                 continue
@@ -473,6 +488,7 @@ class Tracker:
         if isinstance(track, bool) or not isinstance(track, int) or track not in self._objects:
             raise SelectionError(f"no live track {track!r}", "track")
         self.target = track
+        self._selected_at = self._now
         return track
 
     def select_pixel(self, u: float, v: float) -> int:
@@ -491,6 +507,7 @@ class Tracker:
                   + SELECT_SIZE_PX * math.sqrt((obs.bbox[2] - obs.bbox[0]) * (obs.bbox[3] - obs.bbox[1]))
                   for obs in frame.observations]
         self.target = frame.ids[int(np.argmin(scores))]
+        self._selected_at = self._now
         return self.target
 
     def select_none(self) -> None:
