@@ -395,3 +395,47 @@ def test_tracking_params_from_mapping_refuses_unknown_keys():
 def test_tracking_params_refuse_bad_values_naming_the_field(name, value):
     with pytest.raises(ValueError, match=name):
         TrackingParams.from_mapping({name: value})
+
+
+# --- re-identification and inheritance guards -----------------------------------------------------
+def _passer_takes_the_place_of(overlap_s: float) -> tuple[int, int, list[int]]:
+    """Object A stands still; B walks up beside it, seen together with it for 0.5 s; then A's
+    cluster is gone and B's cluster is where A was. Returns (A's id, B's id, the ids of the last
+    frame)."""
+    tracker = Tracker(TrackingParams(reidentify_overlap_s=overlap_s, reidentify_s=1.0))
+    a_box, t = (300, 100, 360, 400), T0
+    for _ in range(60):
+        a_id = tracker.update([obs(a_box, 2.4)], t).ids[0]
+        t += FRAME
+    b_box = (150, 100, 210, 400)
+    for _ in range(15):  # both seen for 0.5 s
+        ids = tracker.update([obs(a_box, 2.4), obs(b_box, 2.3)], t).ids
+        b_id = ids[1]
+        b_box = shifted(b_box, dx=3)
+        t += FRAME
+    assert a_id != b_id
+    # A is hidden now; B walks on, its cluster close enough to A's (box, shape, 3-D) to be taken for A
+    last = tracker.update([obs(b_box, 2.3)], t).ids
+    return a_id, b_id, last
+
+
+def test_reidentification_never_folds_two_objects_seen_together():
+    a_id, b_id, last = _passer_takes_the_place_of(0.2)
+    assert last == [b_id]
+    a_id, b_id, last = _passer_takes_the_place_of(100.0)  # without the guard the passer becomes A
+    assert last == [a_id]
+
+
+def test_the_target_follows_a_covering_cluster_only_soon_after_the_selection():
+    head, body = (300, 100, 340, 150), (285, 150, 355, 400)
+    tracker = Tracker(TrackingParams(inherit_s=2.0))
+    t = T0
+    for _ in range(10):
+        head_id, body_id = tracker.update([obs(head, 2.0, ellipse_mask()), obs(body, 2.05)], t).ids
+        t += FRAME
+    tracker.select_track(head_id)
+    for _ in range(75):  # 2.5 s later
+        tracker.update([obs(head, 2.0, ellipse_mask()), obs(body, 2.05)], t)
+        t += FRAME
+    frame = tracker.update([obs((285, 100, 355, 400), 2.05)], t)
+    assert frame.ids == [body_id] and frame.target == head_id  # not inherited: too long after
