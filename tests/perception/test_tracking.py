@@ -6,6 +6,7 @@ Timestamps are device time in 60 MHz ticks; a frame at 30 fps is 2 000 000 ticks
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -94,13 +95,20 @@ def test_one_object_gets_at_most_one_cluster_per_frame():
 # --- forgetting in device time ----------------------------------------------------------------------
 @pytest.fixture
 def no_host_clock(monkeypatch):
-    """Any use of the host clock inside the test fails it."""
-    def boom(*_args):
-        raise AssertionError("the tracker read the host clock")
+    """Any use of the host clock by the test's own thread (the tracker runs there) fails it; other
+    threads (an emulator left running by an earlier test) keep their clock."""
+    me = threading.current_thread()
+
+    def patched(original):
+        def clock(*args):
+            if threading.current_thread() is me:
+                raise AssertionError("the tracker read the host clock")
+            return original(*args)
+        return clock
 
     for name in ("time", "time_ns", "monotonic", "monotonic_ns", "perf_counter", "perf_counter_ns",
                  "process_time", "process_time_ns"):
-        monkeypatch.setattr(time, name, boom)
+        monkeypatch.setattr(time, name, patched(getattr(time, name)))
 
 
 def test_objects_are_forgotten_after_forget_s_of_device_time_however_fast_update_is_called(no_host_clock):

@@ -31,11 +31,21 @@ CLICK_JS = """([where, pick]) => {
     // in one task, so the frame on screen cannot change between choosing the pixel and clicking it
     const canvas = document.getElementById('view');
     const meta = viewerStats.lastMeta;
-    // the person's chest: its cluster's centroid column (on the torso, whatever the arms do) at 30 %
-    // of its height (the overlay's tracks and clusters are of the same frame)
+    // the person: on its mask, near its chest (its cluster's centroid column at 30 % of its height);
+    // the overlay's tracks and clusters are of the same frame
     const [u, v] = where === 'person' ? (() => { const b = meta.tracks.find(eval(pick)).bbox;
         const c = meta.clusters.find(c => c.bbox.every((x, i) => x === b[i]));
-        return [c.centroid_px[0], b[1] + 0.3 * (b[3] - b[1])]; })() : where;   // the chest
+        // the centre of the set mask32 cell nearest to the chest (the cell the server will test)
+        const bits = Array.from(atob(c.mask32), (ch) => ch.charCodeAt(0));
+        const cw = (b[2] - b[0]) / 32, ch = (b[3] - b[1]) / 32;
+        const [cu, cv] = [c.centroid_px[0], b[1] + 0.3 * (b[3] - b[1])];
+        let best = null, bestD = Infinity;
+        for (let r = 0; r < 32; r++) for (let q = 0; q < 32; q++) {
+          if (!((bits[(r * 32 + q) >> 3] >> (7 - ((r * 32 + q) & 7))) & 1)) continue;
+          const u = b[0] + (q + 0.5) * cw, v = b[1] + (r + 0.5) * ch, d = Math.hypot(u - cu, v - cv);
+          if (d < bestD) { best = [u, v]; bestD = d; }
+        }
+        return best; })() : where;
     const r = canvas.getBoundingClientRect();
     canvas.dispatchEvent(new MouseEvent('click', {bubbles: true, clientX: r.left + (u + 0.5) * r.width / canvas.width,
                                                   clientY: r.top + (v + 0.5) * r.height / canvas.height}));

@@ -64,7 +64,8 @@ def test_a_control_call_with_a_bad_value_shows_the_services_error_and_a_good_one
 
 def test_the_page_keeps_working_after_the_service_restarts(stack: Stack, page: Page):
     page.goto(stack.url)
-    page.wait_for_function("viewerStats.drawn >= 5", timeout=60_000)
+    # far enough into the old service's numbering that the new one's first seconds are all below it
+    page.wait_for_function("viewerStats.drawn >= 5 && viewerStats.lastMeta.seq >= 150", timeout=60_000)
     before = page.evaluate("viewerStats.lastMeta.seq")
     assert stack.serve.interrupt() == 0
     stack.serve = stack.start_serve()

@@ -8,9 +8,10 @@ and sends it with its JSON overlay in one binary message::
     [u32 little-endian length of the JSON][JSON overlay][JPEG]
 
 Every browser has a latest-frame slot: a slow one gets fewer frames, never a growing queue. From the
-page come ``{"type": "stream"}``, ``{"type": "select", "pixel": [u, v], "seq": N}`` (resolved against
-the clusters and tracks of frame N, the one the user saw: a track's box → that track, a cluster →
-the pixel, background → clear) forwarded to ``kinect/<dev>/tracker/select``, and ``{"type":
+page come ``{"type": "stream"}``, ``{"type": "select", "pixel": [u, v], "seq": N, "overlay_seq": M}``
+(resolved against the clusters and tracks drawn on frame N, those of frame M: the smallest cluster
+whose mask covers the pixel → its track, background → clear) forwarded to
+``kinect/<dev>/tracker/select``, and ``{"type":
 "control"}`` forwarded to ``kinect/<dev>/control/<verb>``, whose answer — or the service's error
 text — goes back to that page.
 """
@@ -69,18 +70,18 @@ class _Sources:
         self.latency: dict[str, list[float]] = {}  # worker -> recent capture→worker ms
         self.arrivals = 0
 
-    def overlay_at(self, seq: int | None) -> tuple[list[dict], list[dict] | None]:
+    def overlay_at(self, seq: int | None) -> tuple[list[dict], list[dict] | None, int | None]:
         """The clusters and tracks drawn on frame ``seq`` (and a click on it resolved against): those of
-        the newest frame at or before it that has tracks, else the newest clusters alone. Hold
-        ``lock``."""
+        the newest frame at or before it that has tracks, else the newest clusters alone; and that
+        frame's seq (None when there are no tracks). Hold ``lock``."""
         table = self.tracks
         candidates = [s for s in table if seq is None or s <= seq]
         if candidates:
             at = max(candidates)
             clusters = self.clusters.get(at)
             if clusters is not None:
-                return clusters, table[at]
-        return _at_or_before(self.clusters, seq) or [], None
+                return clusters, table[at], at
+        return _at_or_before(self.clusters, seq) or [], None, None
 
     def remember(self, table: OrderedDict[int, list[dict]], seq: int, items: list[dict]) -> None:
         table[seq] = items
@@ -237,22 +238,23 @@ class Viewer:
     def _overlay(self, stream: str, frame: depth_codecs.Decoded) -> dict[str, Any]:
         src = self.sources
         with src.lock:
-            clusters, tracks = src.overlay_at(frame.seq)
+            clusters, tracks, overlay_seq = src.overlay_at(frame.seq)
             workers = dict(src.workers)
             latency = {w: _median(v) for w, v in src.latency.items() if v}
             status, target = src.status, src.target
         return {
-            "seq": frame.seq, "timestamp": frame.timestamp, "stream": stream, "units": frame.units,
+            "seq": frame.seq, "overlay_seq": overlay_seq, "timestamp": frame.timestamp, "stream": stream,
+            "units": frame.units,
             "w": int(frame.array.shape[1]), "h": int(frame.array.shape[0]),
             "t_capture_ms": (frame.host_time_ns or 0) / 1e6, "t_send_ms": time.time() * 1000,
-            "clusters": [{"bbox": c.get("bbox"), "area": c.get("area"), "centroid_px": c.get("centroid_px")}
-                         for c in clusters or []],
+            "clusters": [{"bbox": c.get("bbox"), "area": c.get("area"), "centroid_px": c.get("centroid_px"),
+                          "mask32": c.get("mask32")} for c in clusters or []],
             "tracks": [{"id": t.get("id"), "bbox": t.get("bbox")} for t in tracks or []],
             "target": target, "status": status, "workers": workers, "latency_ms": latency,
         }
 
     # --- clicks and controls -----------------------------------------------------------------------
-    def resolve_click(self, u: float, v: float, seq: int | None) -> dict[str, Any]:
+    def resolve_click(self, u: float, v: float, seq: int | None, overlay_seq: int | None = None) -> dict[str, Any]:
         """The selection a click means, judged against the frame the user saw.
 
         Of the clusters of that frame whose 32×32 mask covers the pixel (their box when the mask is
@@ -261,7 +263,11 @@ class Viewer:
         selects the track, one without selects by pixel; background clears the target.
         """
         with self.sources.lock:
-            clusters, tracks = self.sources.overlay_at(seq)
+            # exactly the overlay that was drawn when the page says which it was; else judged by seq
+            if overlay_seq is not None and overlay_seq in self.sources.tracks and overlay_seq in self.sources.clusters:
+                clusters, tracks = self.sources.clusters[overlay_seq], self.sources.tracks[overlay_seq]
+            else:
+                clusters, tracks, _ = self.sources.overlay_at(seq)
         image_area = 640 * 480
         best, best_area = None, math.inf
         for i, cluster in enumerate(clusters):
@@ -279,8 +285,8 @@ class Viewer:
             return {"track": tracks[best]["id"]}
         return {"pixel": [int(u), int(v)]}
 
-    def select(self, u: float, v: float, seq: int | None) -> dict[str, Any]:
-        request = self.resolve_click(u, v, seq)
+    def select(self, u: float, v: float, seq: int | None, overlay_seq: int | None = None) -> dict[str, Any]:
+        request = self.resolve_click(u, v, seq, overlay_seq)
         ok, reply = self._query(self.keys.tracker_select, request)
         record = {"pixel": [u, v], "seq": seq, "request": request, "ok": ok, "reply": reply}
         self.selections.append(record)
@@ -348,7 +354,9 @@ class Viewer:
         elif kind == "select":
             u, v = message.get("pixel", [None, None])
             if isinstance(u, int | float) and isinstance(v, int | float):
-                record = await loop.run_in_executor(None, self.select, float(u), float(v), message.get("seq"))
+                overlay = message.get("overlay_seq")
+                record = await loop.run_in_executor(None, self.select, float(u), float(v), message.get("seq"),
+                                                    overlay if isinstance(overlay, int) else None)
                 await client.send_json({"type": "selected", **record})
         elif kind == "control":
             verb, request = message.get("verb"), message.get("request") or {}

@@ -156,7 +156,10 @@ canvas.addEventListener("click", (event) => {
   const u = ((event.clientX - rect.left) * canvas.width) / rect.width;
   const v = ((event.clientY - rect.top) * canvas.height) / rect.height;
   // the seq of the frame on screen: the click is resolved against what the user saw
-  send({ type: "select", pixel: [Math.round(u), Math.round(v)], seq: stats.lastMeta ? stats.lastMeta.seq : null });
+  // and of the overlay drawn on it (its clusters and tracks may be a frame or two older)
+  const meta = stats.lastMeta;
+  send({ type: "select", pixel: [Math.round(u), Math.round(v)], seq: meta ? meta.seq : null,
+         overlay_seq: meta ? meta.overlay_seq : null });
 });
 $("stream").addEventListener("change", () => send({ type: "stream", stream: $("stream").value }));
 $("tilt").addEventListener("input", () => { $("tilt-value").textContent = $("tilt").value; });
