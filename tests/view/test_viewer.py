@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 import urllib.request
 
 from playwright.sync_api import Page
@@ -82,7 +83,12 @@ def test_the_page_keeps_working_after_the_service_restarts(stack: Stack, page: P
 def test_the_state_api_reports_the_service_and_the_browsers(stack: Stack, page: Page):
     page.goto(stack.url)
     page.wait_for_function("viewerStats.drawn >= 3", timeout=60_000)
-    with urllib.request.urlopen(stack.url + "api/state", timeout=10) as answer:
-        state = json.load(answer)
+    deadline = time.monotonic() + 30
+    while True:  # the service's status comes once a second, maybe after the first frames
+        with urllib.request.urlopen(stack.url + "api/state", timeout=10) as answer:
+            state = json.load(answer)
+        if state.get("status") is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
     assert state["clients"] == 1 and state["sent_frames"] >= 3 and state["serial"]
     assert state["status"]["state"] == "streaming"
