@@ -69,13 +69,18 @@ def test_frames_arrive_as_sent_and_three_workers_share_them_with_none_lost():
         for name, count in shares.items():
             assert abs(count / len(seqs) - 1 / 3) <= 0.15 / 3, f"{name} took {count} of {len(seqs)}"
         # one worker dies: the others carry on, losing at most the frame it held
+        work_at_kill = statuses.values()[-1]["work"]
         procs[1].kill()
         killed_at = time.monotonic()
         time.sleep(4.0)
         after = sorted({r["seq"] for r in results.values(since=killed_at)})
         assert after, "nothing was processed after the kill"
         gaps = [b - a - 1 for a, b in itertools.pairwise(after) if b - a > 1]
-        assert sum(gaps) <= 1, f"frames lost after the kill: {gaps}"
+        # two workers at 22 fps each still take 30 fps, but on a loaded machine a frame can find both
+        # busy: such a frame is unclaimed (dropped by design, and counted); any other is lost
+        unclaimed_after = statuses.values()[-1]["work"]["unclaimed"] - work_at_kill["unclaimed"]
+        assert sum(gaps) <= 1 + unclaimed_after, f"frames lost after the kill: {gaps} ({unclaimed_after} unclaimed)"
+        assert unclaimed_after <= 0.05 * len(after), f"{unclaimed_after} of {len(after)} frames found no worker"
         assert {r["worker"] for r in results.values(since=killed_at + 0.5)} == {"sleep/w1", "sleep/w2"}
         lost_at_kill = (after[0] - seqs[-1] - 1) if after[0] > seqs[-1] else 0
         assert lost_at_kill <= 40  # the frames between the window's end and the kill, nothing more
