@@ -78,6 +78,7 @@ def test_clicking_a_person_makes_its_track_the_target_and_clicking_background_cl
 
         # click the person on the frame on screen (the person keeps walking)
         before = len(page.evaluate("viewerStats.replies"))
+        clicked_at = time.monotonic()
         clicked = click(page, "person")
         person = clicked["track"]
         page.wait_for_function(f"viewerStats.replies.length > {before} && viewerStats.selected !== null", timeout=30_000)
@@ -89,9 +90,9 @@ def test_clicking_a_person_makes_its_track_the_target_and_clicking_background_cl
         # on the page: the target is that track, drawn and described
         page.wait_for_function(f"document.getElementById('target').textContent.startsWith('#{person['id']} at')",
                                timeout=30_000)
-        # on Zenoh: kinect/<dev>/target names it with a 3-D position about 3 m away (the walker's line)
-        since = time.monotonic()
-        published = wait_for(lambda: [t for t in targets.values(since) if t.get("track") == person["id"]
+        # on Zenoh: kinect/<dev>/target names it with a 3-D position about 3 m away (the walker's line),
+        # from the click on (the walker may have left the view by now)
+        published = wait_for(lambda: [t for t in targets.values(clicked_at) if t.get("track") == person["id"]
                                       and t.get("position_m")], 30, "the target on Zenoh")
         assert 2.0 < published[-1]["position_m"][2] < 4.5
 
