@@ -3,37 +3,17 @@ driver outside ``laser_driver.emulator``."""
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import laser_driver.emulator as package
 
+from tests.independence import offending as _offending
+
 ROOT = Path(package.__file__).parent
 
 
-def imports(path: Path) -> list[tuple[int, str]]:
-    """Absolute names a module imports; relative imports resolved inside laser_driver.emulator."""
-    names = []
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-        if isinstance(node, ast.Import):
-            names += [(node.lineno, alias.name) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = ["laser_driver", "emulator"][: max(0, 2 - (node.level - 1))]
-                names.append((node.lineno, ".".join(base + ([node.module] if node.module else []))))
-            else:
-                names.append((node.lineno, node.module or ""))
-    return names
-
-
 def offending(root: Path) -> list[str]:
-    out = []
-    for path in sorted(root.rglob("*.py")):
-        for line, name in imports(path):
-            parts = name.split(".")
-            if parts[0] == "laser_driver" and (len(parts) == 1 or parts[1] != "emulator"):
-                out.append(f"{path.name}:{line} imports {name}")
-    return out
+    return _offending(root, "laser_driver")
 
 
 def test_the_emulator_does_not_import_the_driver():
