@@ -63,7 +63,6 @@ class _Sources:
         self.frames: dict[str, tuple[bytes, int]] = {}  # stream -> (encoded frame, arrival count)
         self.clusters: OrderedDict[int, list[dict]] = OrderedDict()
         self.tracks: OrderedDict[int, list[dict]] = OrderedDict()
-        self.latest_tracks: dict[str, Any] | None = None
         self.target: dict[str, Any] | None = None
         self.status: dict[str, Any] | None = None
         self.workers: dict[str, dict[str, Any]] = {}
@@ -148,7 +147,6 @@ class Viewer:
     def _on_tracks(self, sample: zenoh.Sample) -> None:
         r = json.loads(sample.payload.to_bytes())
         with self.sources.lock:
-            self.sources.latest_tracks = r
             self.sources.remember(self.sources.tracks, int(r.get("seq", -1)), r.get("tracks", []))
 
     def _on_target(self, sample: zenoh.Sample) -> None:
