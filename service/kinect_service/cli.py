@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
+import os
 import sys
 import threading
 import time
@@ -20,7 +23,7 @@ from .udev import rules_text
 from .view.cli import add_parser as add_view_parser
 from .zenoh_setup import add_zenoh_arguments
 
-__all__ = ["main"]
+__all__ = ["entry", "main"]
 
 
 def _device_url(args: argparse.Namespace) -> str | None:
@@ -314,5 +317,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The console script: ``main`` and then exit, without interpreter finalization once Zenoh ran.
+
+    Zenoh's Rust runtime threads outlive ``session.close()``; when one of them drops a Python
+    callback during finalization it must take the GIL, CPython ends that thread with
+    ``pthread_exit``, Rust's unwind guard catches the forced unwind and glibc aborts the process
+    ("FATAL: exception not rethrown", exit -6) after an otherwise clean shutdown. Everything is
+    closed by the time ``main`` returns, so the process flushes its output and leaves at once.
+    """
+    code = main()
+    if "zenoh" not in sys.modules:
+        sys.exit(code)
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

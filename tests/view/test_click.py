@@ -15,6 +15,16 @@ from .conftest import Stack
 
 # a track is the walking person when its box is person-shaped and person-sized at 3 m
 PERSON = "t => (t.bbox[3] - t.bbox[1]) > 200 && (t.bbox[3] - t.bbox[1]) > 2.5 * (t.bbox[2] - t.bbox[0])"
+# ... and well inside the view
+PERSON_INSIDE = f"t => ({PERSON})(t) && t.bbox[0] > 120 && t.bbox[2] < 520"
+
+# every text the target line shows from now on (it is redrawn four times a second)
+RECORD_TARGET_JS = """() => {
+    window.targetTexts = [];
+    const line = document.getElementById('target');
+    new MutationObserver(() => targetTexts.push(line.textContent))
+        .observe(line, {childList: true, characterData: true, subtree: true});
+}"""
 
 
 @pytest.fixture
@@ -74,7 +84,10 @@ def test_clicking_a_person_makes_its_track_the_target_and_clicking_background_cl
         keys = wait_for_service(session)
         targets = Collector(session, keys.target)
         page.goto(tracked.url)
-        page.wait_for_function(f"viewerStats.lastMeta && viewerStats.lastMeta.tracks.some({PERSON})", timeout=120_000)
+        # a person well inside the view, so that it is still in sight when the selection comes back
+        page.wait_for_function(f"viewerStats.lastMeta && viewerStats.lastMeta.tracks.some({PERSON_INSIDE})",
+                               timeout=120_000)
+        page.evaluate(RECORD_TARGET_JS)
 
         # click the person on the frame on screen (the person keeps walking)
         before = len(page.evaluate("viewerStats.replies"))
@@ -87,14 +100,18 @@ def test_clicking_a_person_makes_its_track_the_target_and_clicking_background_cl
         assert selected["seq"] == clicked["seq"]  # resolved against the frame the click was made on
         assert selected["request"] == {"track": person["id"]}, (selected, clicked)
         assert selected["reply"]["track"] == person["id"]
-        # on the page: the target is that track, drawn and described
-        page.wait_for_function(f"document.getElementById('target').textContent.startsWith('#{person['id']} at')",
-                               timeout=30_000)
-        # on Zenoh: kinect/<dev>/target names it with a 3-D position about 3 m away (the walker's line),
-        # from the click on (the walker may have left the view by now)
-        published = wait_for(lambda: [t for t in targets.values(clicked_at) if t.get("track") == person["id"]
-                                      and t.get("position_m")], 30, "the target on Zenoh")
-        assert 2.0 < published[-1]["position_m"][2] < 4.5
+        # on Zenoh: kinect/<dev>/target names that track first, with a 3-D position about 3 m away (the
+        # walker's line); later targets may be the track it continues as (a fragment's whole, a re-found id)
+        named = wait_for(lambda: [t for t in targets.values(clicked_at) if t.get("track") is not None], 30,
+                         "the target on Zenoh")
+        assert named[0]["track"] == person["id"], named[:5]
+        placed = wait_for(lambda: [t for t in targets.values(clicked_at) if t.get("track") is not None
+                                   and t.get("position_m")], 30, "the target's position on Zenoh")
+        assert 2.0 < placed[0]["position_m"][2] < 4.5, placed[0]
+        # on the page: the target described as one of the tracks the tracker named
+        shown = page.wait_for_function("targetTexts.find((t) => /^#\\d+ at /.test(t))", timeout=30_000).json_value()
+        named = {t["track"] for t in targets.values(clicked_at) if t.get("track") is not None}
+        assert int(shown.split()[0][1:]) in named, (shown, named)
 
         # background: a pixel on no cluster but the wall's (or on none at all) clears the target
         meta = page.evaluate("viewerStats.lastMeta")
