@@ -39,8 +39,11 @@ class Zsplit(Codec):
     Params = ZsplitParams
 
     def _encode(self, array: np.ndarray, units: str, params: ZsplitParams) -> Encoded:
-        planes = np.ascontiguousarray(array.astype("<u2", copy=False).view(np.uint8).reshape(-1, 2)[:, ::-1].T)
-        return Encoded(zstd.compress(planes.tobytes(), params.level))
+        words = array.reshape(-1)
+        planes = np.empty((2, words.size), np.uint8)
+        np.right_shift(words, 8, out=planes[0], casting="unsafe")  # high bytes
+        np.copyto(planes[1], words, casting="unsafe")  # low bytes (the cast keeps the value mod 256)
+        return Encoded(zstd.compress(planes, params.level))
 
     def _decode(self, header: Header, mask: memoryview, payload: memoryview) -> np.ndarray:
         pixels = header.width * header.height

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 
+import numpy as np
 import zstandard
 
 from .errors import DecodeError
@@ -30,7 +31,7 @@ def _decompressor() -> zstandard.ZstdDecompressor:
     return dctx
 
 
-def compress(data: bytes, level: int) -> bytes:
+def compress(data: bytes | np.ndarray, level: int) -> bytes:
     """One zstd frame that records its content size (the decoder checks it before decompressing)."""
     return _compressor(level).compress(data)
 

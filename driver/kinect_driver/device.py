@@ -122,10 +122,14 @@ def open(
             from .emulator import Emulator  # only for emulated devices
 
             owned = backend = Emulator.from_url(url)
+        elif parts.scheme == "emu+unix":
+            from .emulator.client import EmulatorClient  # an emulator in another process
+
+            owned = backend = EmulatorClient.from_url(url)
         elif parts.scheme == "usb":
             serial = (parts.netloc + parts.path).strip("/") or serial
         else:
-            raise ValueError(f"unknown device URL {url!r}: use usb://, usb://SERIAL or emu://SCENE?...")
+            raise ValueError(f"unknown device URL {url!r}: use usb://, usb://SERIAL, emu://SCENE?... or emu+unix:///SOCKET")
     try:
         return KinectDevice._open(backend, serial=serial, firmware=firmware, motor=motor, owned=owned)
     except BaseException:

@@ -49,8 +49,13 @@ def device_opener(url: str | None) -> tuple[Callable[[], kd.KinectDevice], Any]:
 
         emulator = Emulator.from_url(url)
         return (lambda: kd.open(backend=emulator)), emulator
+    if url.startswith("emu+unix://"):
+        from kinect_driver.emulator.client import EmulatorClient
+
+        client = EmulatorClient.from_url(url)
+        return (lambda: kd.open(backend=client)), client
     if not url.startswith("usb://"):
-        raise ValueError(f"unknown device URL {url!r}: use usb://, usb://SERIAL or emu://SCENE?...")
+        raise ValueError(f"unknown device URL {url!r}: use usb://, usb://SERIAL, emu://SCENE?... or emu+unix:///SOCKET")
     wanted = {"serial": url[len("usb://"):].strip("/") or None}
 
     def opener() -> kd.KinectDevice:

@@ -195,6 +195,31 @@ def cmd_stream(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_emulate(args: argparse.Namespace) -> int:
+    """``kinectd emulate``: an emulated Kinect in this process, for drivers in others (emu+unix://)."""
+    import signal
+
+    from kinect_driver.emulator import Emulator
+    from kinect_driver.emulator.server import EmulatorServer
+
+    url = args.scene if args.scene.startswith("emu://") else f"emu://{args.scene}"
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with Emulator.from_url(url) as emu, EmulatorServer(emu, args.socket) as server:
+        print(f"emulating Kinect {emu.model} serial {emu.serial} ({url}) at {server.url}; Ctrl-C stops", flush=True)
+        start, last = time.monotonic(), {s: emu.stats(s) for s in ("depth", "ir")}
+        while not stop.wait(args.status_every):
+            if args.duration is not None and time.monotonic() - start >= args.duration:
+                break
+            now = {s: emu.stats(s) for s in ("depth", "ir")}
+            rates = ", ".join(f"{s} {(now[s]['frames_sent'] - last[s]['frames_sent']) / args.status_every:.1f} fps"
+                              f" ({now[s]['packets_lost_no_transfer']} packets lost)" for s in now)
+            print(f"{'client connected' if server.connected else 'waiting for a client'}: {rates}", flush=True)
+            last = now
+    return 0
+
+
 def cmd_laser_scan(args: argparse.Namespace) -> int:
     """``kinectd laser scan``: stream a Hokuyo (or its emulator) and print one summary line a second."""
     import laser_driver
@@ -264,6 +289,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--snapshot", type=Path, metavar="DIR", help="save the latest depth.png and ir.png every second")
     p.set_defaults(func=cmd_stream)
+
+    p = sub.add_parser("emulate", help="run an emulated Kinect for drivers in other processes (emu+unix://SOCKET)")
+    p.add_argument("scene", nargs="?", default="pattern", metavar="SCENE|URL",
+                   help="a scene name or file, or an emu:// URL (default: pattern)")
+    p.add_argument("--socket", required=True, metavar="PATH", help="the Unix socket to serve on (mode 0600)")
+    p.add_argument("--status-every", type=float, default=1.0, metavar="S", help="seconds between status lines")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.set_defaults(func=cmd_emulate)
 
     p = sub.add_parser("tilt", help="tilt the Kinect (degrees, -27..27)")
     _add_device_options(p)

@@ -75,18 +75,18 @@ class _Latest:
     """The newest captured frame per stream, for the publisher thread (overflow rule: latest wins)."""
 
     def __init__(self) -> None:
-        self._frames: dict[str, CapturedFrame] = {}
+        self._frames: dict[str, CapturedFrame | EncodedFrame] = {}
         self._cond = threading.Condition()
         self.replaced = {"depth": 0, "ir": 0}
 
-    def put(self, frame: CapturedFrame) -> None:
+    def put(self, frame: CapturedFrame | EncodedFrame) -> None:
         with self._cond:
             if frame.stream in self._frames:
                 self.replaced[frame.stream] += 1
             self._frames[frame.stream] = frame
             self._cond.notify()
 
-    def take(self, timeout: float) -> list[CapturedFrame]:
+    def take(self, timeout: float) -> list[CapturedFrame | EncodedFrame]:
         with self._cond:
             if not self._frames:
                 self._cond.wait(timeout)
@@ -128,7 +128,7 @@ class Service:
             self.player = RecordingPlayer(options.recording, self._latest.put, self._on_recorded_status)
         else:
             opener, self._emulator = device_opener(options.device)
-            self.capture = Capture(opener, self._latest.put, depth_mode=options.depth_mode, ir=options.ir)
+            self.capture = Capture(opener, self._on_captured, depth_mode=options.depth_mode, ir=options.ir)
         self.work = WorkQueue()
         self._stop = threading.Event()
         self._session: zenoh.Session | None = None
@@ -239,6 +239,28 @@ class Service:
             for frame in self._latest.take(0.1):
                 self._publish(frame)
 
+    def _on_captured(self, frame: CapturedFrame) -> None:
+        """On the stream's reader thread: encode the frame at once when anyone will take it (a
+        subscriber, or for depth a waiting worker), so that each stream encodes on its own thread —
+        depth never waits behind IR — while its pixels are still in cache. The publisher thread then
+        only sends it. Overload: a reader that falls behind lets the driver's queue drop its oldest
+        frame (counted in ``frames_dropped``)."""
+        stream = frame.stream
+        publisher = self._publishers.get(stream)
+        if publisher is not None and (publisher.matching_status.matching or (stream == "depth" and self.work.waiting())):
+            try:
+                data = depth_codecs.encode(
+                    frame.data, self.codecs[stream], units=units_for(frame.mode, stream),
+                    meta={"seq": frame.seq, "timestamp": frame.timestamp, "host_time_ns": frame.host_time_ns},
+                )
+            except (ValueError, depth_codecs.DecodeError) as err:
+                self.encode_errors += 1
+                log.error("encoding the %s frame failed: %s", stream, err)
+                return
+            self._latest.put(EncodedFrame(stream, data))
+        else:
+            self._latest.put(frame)  # nobody yet: the publisher thread counts it skipped
+
     def _publish(self, frame: CapturedFrame | EncodedFrame) -> None:
         stream = frame.stream
         self._rates[stream].tick()
@@ -252,7 +274,7 @@ class Service:
             return
         try:
             if isinstance(frame, EncodedFrame):
-                data = frame.data  # a recording's frame, republished as recorded
+                data = frame.data  # encoded on capture, or a recording's frame republished as recorded
             else:
                 data = depth_codecs.encode(
                     frame.data, self.codecs[stream], units=units_for(frame.mode, stream),

@@ -304,3 +304,28 @@ def test_packets_in_uneven_slots_and_overflow(emu):
     assert [raw[o:o + 2] for o in offsets] == [b"RB"] * 8
     assert [raw[o + 5] for o in offsets] == list(range(8))
     assert t.actual_length == sum(x.actual_length for x in d)
+
+
+class _BusyClient(IsoClient):
+    """A client whose callback burns a fixed amount of its thread's CPU per completed transfer."""
+
+    BURN_S = 0.002
+
+    def _on_complete(self, tp) -> None:
+        end = time.thread_time() + self.BURN_S
+        while time.thread_time() < end:
+            pass
+        super()._on_complete(tp)
+
+
+def test_libusb_cpu_counts_submit_and_event_handling_but_not_the_callbacks(make_emu):
+    emu = make_emu(pace="realtime")
+    dev = open_camera(emu)
+    before = emu.libusb_cpu_seconds()
+    with _BusyClient(dev, DEPTH_EP, record=False) as c:
+        start_depth(dev)
+        assert c.wait(lambda c: c.completions >= 200, 20)
+        burned = c.completions * _BusyClient.BURN_S
+    spent = emu.libusb_cpu_seconds() - before
+    assert spent > 0.0  # 200+ submits and their event handling cost something
+    assert spent < 0.5 * burned, (spent, burned)  # the callbacks' 0.4 s and more are the client's, not libusb's

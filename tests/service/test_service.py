@@ -301,3 +301,40 @@ def test_a_stream_the_usb_controller_has_no_bandwidth_for_is_reported_and_the_ot
         finally:
             session.close()
         assert any("ir refused:" in line for line in started[0].lines)
+
+
+def test_serve_with_the_emulator_in_another_process_and_that_process_killed_and_restarted(tmp_path):
+    """kinectd emulate + kinectd serve --device emu+unix://: frames as sent; the emulator process
+    killed is an unplug (status "disconnected"), started again a replug (streaming resumes)."""
+    endpoint, sock = free_endpoint(), tmp_path / "kinect.sock"
+    with processes() as procs:
+        emulate = ("emulate", "emu://pattern?seed=8", "--socket", str(sock))
+        procs.append(Proc(*emulate))
+        deadline = time.monotonic() + 30
+        while not sock.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        procs.append(serve(endpoint, f"emu+unix://{sock}"))
+        session = client(endpoint)
+        keys = wait_for_service(session)
+        statuses = Collector(session, keys.status)
+        with RemoteKinect(connect=(endpoint,)) as kinect:
+            frames = [kinect.read(timeout=10.0) for _ in range(5)]
+            for f in frames:
+                k = (f.timestamp - T0["depth"]) // 2_000_000
+                assert np.array_equal(f.array, frame_for("pattern", 8, "depth", "11bit", k)), f"frame seq {f.seq} differs"
+            procs[0].kill()
+            killed = time.monotonic()
+            while time.monotonic() - killed < 20 and "disconnected" not in [s["state"] for s in statuses.values(killed)]:
+                time.sleep(0.1)
+            assert "disconnected" in [s["state"] for s in statuses.values(killed)], procs[1].output
+            procs.append(Proc(*emulate))  # the same socket: a replug
+            restarted = time.monotonic()
+            after = kinect.read(timeout=30.0)
+            while after.host_time_ns / 1e9 < time.time() - (time.monotonic() - restarted):
+                after = kinect.read(timeout=30.0)  # a frame of the new emulator
+            assert after.seq > frames[-1].seq and after.timestamp > frames[-1].timestamp  # monotonic across
+            time.sleep(1.5)
+            assert statuses.values()[-1]["state"] == "streaming", statuses.values()[-1]
+        statuses.close()
+        session.close()
+        assert procs[1].interrupt() == 0, procs[1].output

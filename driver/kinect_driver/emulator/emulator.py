@@ -395,6 +395,11 @@ class Emulator:
         :meth:`render_cpu_seconds`."""
         return self._wire.cpu_seconds()
 
+    def libusb_cpu_seconds(self) -> float:
+        """CPU seconds the emulated libusb calls (submit, event handling; not the callbacks they run)
+        used on the driver's threads: what libusb's C and the kernel would do on real hardware."""
+        return self.backend.iso_lib.caller_cpu_seconds()
+
     def render_cpu_seconds(self) -> float:
         """CPU seconds of the render worker process (0 when there is none: pattern, replay, unpaced)."""
         return self._ahead.cpu_seconds if self._ahead is not None else 0.0

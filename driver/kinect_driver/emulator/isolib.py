@@ -202,6 +202,17 @@ class IsoLib:
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
         self._event_lock = threading.RLock()
+        self._caller_cpu = 0.0  # thread CPU seconds spent in these functions on the callers' threads
+
+        def clocked(fn: Callable[..., Any]) -> Callable[..., Any]:
+            def call(*args: Any) -> Any:
+                t0 = time.thread_time()
+                try:
+                    return fn(*args)
+                finally:
+                    self._caller_cpu += time.thread_time() - t0  # under the GIL; callbacks are not counted
+            call.__name__ = fn.__name__
+            return call
 
         def libusb_alloc_transfer(iso_packets: int) -> int:
             if not isinstance(iso_packets, int) or iso_packets < 0:
@@ -215,6 +226,7 @@ class IsoLib:
             with self._lock:
                 self._transfers.pop(as_address(transfer), None)
 
+        @clocked
         def libusb_submit_transfer(transfer: Any) -> int:
             return self._submit(as_address(transfer))
 
@@ -224,6 +236,7 @@ class IsoLib:
                 return LIBUSB_ERROR_NOT_FOUND
             return t.wire.cancel(t)
 
+        @clocked
         def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
             flag = _deref(completed)
             if flag is not None and getattr(flag, "value", flag):
@@ -251,6 +264,11 @@ class IsoLib:
         self.libusb_cancel_transfer = libusb_cancel_transfer
         self.libusb_handle_events_timeout_completed = libusb_handle_events_timeout_completed
         self.libusb_interrupt_event_handler = libusb_interrupt_event_handler
+
+    def caller_cpu_seconds(self) -> float:
+        """Thread CPU seconds this stand-in for libusb used on its callers' threads (submitting, event
+        handling), the callbacks it ran excluded: on a real Kinect that work is libusb's and the kernel's."""
+        return self._caller_cpu
 
     def lookup(self, addr: int) -> Transfer | None:
         with self._lock:
@@ -313,7 +331,11 @@ class IsoLib:
         if fn is None:
             fn = _CALLBACK(address)
             self._callbacks[address] = fn
-        fn(t.addr)
+        t0 = time.thread_time()
+        try:
+            fn(t.addr)
+        finally:
+            self._caller_cpu -= time.thread_time() - t0  # the driver's callback is the caller's own work
 
 
 __all__ = ["FILLING", "IDLE", "QUEUED", "EventContext", "IsoLib", "IsoPacketDescriptor", "Transfer",

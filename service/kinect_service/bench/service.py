@@ -1,12 +1,13 @@
 """Service: end-to-end latency per codec, serve's own CPU at 30 fps, throughput with 1–3 workers.
 
 ``kinectd bench service [--quick]`` prints one JSON line per figure. Everything runs on loopback with
-real Zenoh sessions: the service and its emulated Kinect in this process (their threads' CPU is
-told apart with per-thread clocks), workers and the listening client in their own processes.
+real Zenoh sessions: the service in this process, workers, the listening client and (for the CPU
+figure) the emulated Kinect in their own processes.
 
 * latency: a frame's capture host time (its last packet's arrival) → the worker's receipt of it, over
   ≥ 15 s at 30 fps after 1 s of warm-up, for each codec.
-* cpu: the service's threads at 30 fps depth + IR, both encoded and published to a subscriber.
+* cpu: the service at 30 fps depth + IR, both encoded and published to a subscriber, with the
+  emulated Kinect in its own process (``kinectd emulate``, reached as ``emu+unix://``).
 * throughput: frames processed per second with 1, 2 and 3 workers, for a sleeping and a spinning
   cost per frame.
 """
@@ -39,8 +40,9 @@ def _free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def _start_service(endpoint: str, *, ir: bool = False, depth_mode: str = "11bit", codec: str | None = None) -> Service:
-    service = Service(ServiceOptions(device="emu://pattern?seed=1", ir=ir, depth_mode=depth_mode, depth_codec=codec,
+def _start_service(endpoint: str, *, ir: bool = False, depth_mode: str = "11bit", codec: str | None = None,
+                   device: str = "emu://pattern?seed=1") -> Service:
+    service = Service(ServiceOptions(device=device, ir=ir, depth_mode=depth_mode, depth_codec=codec,
                                      zenoh=ZenohOptions(listen=(endpoint,))))
     service.start(wait_for_device=20)
     deadline = time.monotonic() + 20
@@ -136,29 +138,74 @@ print(n[0], flush=True)
 """
 
 
-def bench_cpu(seconds: float) -> None:
-    endpoint = _free_endpoint()
-    service = _start_service(endpoint, ir=True)
-    emulator = service._emulator
-    listener = subprocess.Popen([sys.executable, "-c", _LISTENER, endpoint, service.keys.serial, str(seconds + 4)],
-                                stdout=subprocess.PIPE, text=True)
-    try:
-        time.sleep(3.0)  # the listener connects and subscribes; encoding starts
-        published0 = dict(service.published)
-        cpu0, emu0, wall0 = time.process_time(), emulator.cpu_seconds(), time.monotonic()
-        time.sleep(seconds)
-        wall = time.monotonic() - wall0
-        process, emu = time.process_time() - cpu0, emulator.cpu_seconds() - emu0
-        rates = {s: (service.published[s] - published0[s]) / wall for s in ("depth", "ir")}
-        received = int(listener.communicate(timeout=30)[0].strip() or 0)
-    finally:
-        listener.kill()
-        service.stop()
-    emit("cpu", "serve_cpu_percent_of_one_core", (process - emu) / wall * 100, unit="%", seconds=round(wall, 1),
-         depth_fps=round(rates["depth"], 1), ir_fps=round(rates["ir"], 1), codec="kdz",
-         emulator_thread_percent=round(emu / wall * 100, 1), listener_received=received,
-         how="process CPU minus the emulator's own thread (the emulator runs in-process; its work on the "
-             "driver's USB event thread is counted as serve's)")
+def bench_cpu(seconds: float, runs: int) -> None:
+    """serve's own CPU at 30 fps depth + IR, both encoded and published to a listener, with the
+    emulated Kinect in another process (``kinectd emulate``, reached as ``emu+unix://``).
+
+    serve's process still does the link's side of the USB stand-in (submitting transfers over the
+    socket, receiving their data): on a real Kinect that is libusb's C and the kernel's, so it is
+    measured on thread clocks and reported apart; the headline figure leaves it out."""
+    figures = [_serve_cpu_once(seconds) for _ in range(runs)]
+    serve = [f["serve"] for f in figures]
+    last = figures[-1]
+    emit("cpu", "serve_cpu_percent_of_one_core", statistics.median(serve), unit="%", runs=runs,
+         range=[round(min(serve), 1), round(max(serve), 1)], seconds_each=round(last["wall"], 1),
+         depth_fps=last["depth_fps"], ir_fps=last["ir_fps"], codec=last["codec"],
+         with_usb_stand_in_percent=[f["process"] for f in figures], usb_stand_in_percent=[f["libusb"] for f in figures],
+         emulator_process_percent=[f["emulator"] for f in figures], listener_received=last["received"],
+         how="median over runs; the emulator in its own process (emu+unix://); serve's process CPU less the "
+             "link's libusb stand-in (iso calls on the driver's threads, callbacks excluded, and the link's "
+             "reader thread; thread clocks)")
+
+
+def _process_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of another process (Linux /proc)."""
+    import os
+    from pathlib import Path
+
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _serve_cpu_once(seconds: float) -> dict[str, Any]:
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="kinectd-bench-") as tmp:
+        socket_path = f"{tmp}/kinect.sock"
+        emulator = subprocess.Popen([sys.executable, "-m", "kinect_service.cli", "emulate", "emu://pattern?seed=1",
+                                     "--socket", socket_path, "--status-every", "3600"],
+                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        try:
+            emulator.stdout.readline()  # "emulating Kinect …": the socket is up
+            endpoint = _free_endpoint()
+            service = _start_service(endpoint, ir=True, device=f"emu+unix://{socket_path}")
+            client = service._emulator
+            listener = subprocess.Popen([sys.executable, "-c", _LISTENER, endpoint, service.keys.serial,
+                                         str(seconds + 4)], stdout=subprocess.PIPE, text=True)
+            try:
+                time.sleep(3.0)  # the listener connects and subscribes; encoding starts
+                published0 = dict(service.published)
+                cpu0, wall0 = time.process_time(), time.monotonic()
+                lib0, emu0 = client.libusb_cpu_seconds(), _process_cpu_s(emulator.pid)
+                time.sleep(seconds)
+                wall = time.monotonic() - wall0
+                process = time.process_time() - cpu0
+                lib, emu = client.libusb_cpu_seconds() - lib0, _process_cpu_s(emulator.pid) - emu0
+                rates = {s: (service.published[s] - published0[s]) / wall for s in ("depth", "ir")}
+                received = int(listener.communicate(timeout=30)[0].strip() or 0)
+            finally:
+                listener.kill()
+                service.stop()
+        finally:
+            emulator.terminate()
+            try:
+                emulator.wait(10)
+            except subprocess.TimeoutExpired:
+                emulator.kill()
+    return {"serve": round((process - lib) / wall * 100, 1), "process": round(process / wall * 100, 1),
+            "libusb": round(lib / wall * 100, 1), "emulator": round(emu / wall * 100, 1), "wall": wall,
+            "depth_fps": round(rates["depth"], 1), "ir_fps": round(rates["ir"], 1), "codec": dict(service.codecs),
+            "received": received}
 
 
 def bench_throughput(seconds: float, cost_ms: float) -> None:
@@ -196,6 +243,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     q = args.quick
     bench_latency(3.0 if q else 15.0)
-    bench_cpu(3.0 if q else 10.0)
+    bench_cpu(3.0 if q else 10.0, 1 if q else 3)
     bench_throughput(3.0 if q else 8.0, args.cost_ms)
     return 0
