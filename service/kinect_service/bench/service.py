@@ -243,6 +243,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     q = args.quick
     bench_latency(3.0 if q else 15.0)
-    bench_cpu(3.0 if q else 10.0, 1 if q else 3)
+    bench_cpu(3.0 if q else 10.0, 1 if q else 5)
     bench_throughput(3.0 if q else 8.0, args.cost_ms)
     return 0
