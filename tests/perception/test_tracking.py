@@ -447,3 +447,66 @@ def test_the_target_follows_a_covering_cluster_only_soon_after_the_selection():
         t += FRAME
     frame = tracker.update([obs((285, 100, 355, 400), 2.05)], t)
     assert frame.ids == [body_id] and frame.target == head_id  # not inherited: too long after
+
+
+# --- re-acquisition of the target --------------------------------------------------------------------
+WHOLE, HAND = (300, 100, 380, 440), (330, 250, 350, 280)
+
+
+def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False) -> tuple[int, list[int], Tracker]:
+    """A person (selected) with a hand inside their box as a second track; then their upper body
+    disappears behind something, frame by frame, until only the legs show (their track lives on in
+    that piece); then a whole body appears where they stood. Without ``beside`` it is theirs, come
+    back on a track of its own; with ``beside``, it is another person, seen next to the target
+    (outside its box) from the start, who walked over. Returns the target's first track id, the
+    last frame's ids and the tracker."""
+    tracker = Tracker(TrackingParams(reacquire=reacquire))
+    other = (100, 100, 180, 440)
+    t = T0
+    for k in range(20):
+        frame = [obs(WHOLE, 2.5, ellipse_mask()), obs(HAND, 2.4)] + ([obs(other, 2.5, ellipse_mask())] if beside else [])
+        ids = tracker.update(frame, t).ids
+        if k == 10:
+            tracker.select_track(ids[0])
+        t += FRAME
+    person = ids[0]
+    for k in range(1, 16):  # the upper body goes, 20 px a frame
+        frame = [obs((300, 100 + 20 * k, 380, 440), 2.5)]
+        if beside:
+            other = shifted(other, dx=13 if k <= 10 else 0)  # to 70 px beside where the target stood
+            frame.append(obs(other, 2.5, ellipse_mask()))
+        assert tracker.update(frame, t).ids[0] == person
+        t += FRAME
+    comer = shifted(WHOLE, dx=4) if not beside else other
+    for _ in range(3):
+        last = tracker.update([obs((300, 400, 380, 440), 2.5), obs(comer, 2.5, ellipse_mask())], t).ids
+        t += FRAME
+    return person, last, tracker
+
+
+def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on():
+    person, last, tracker = _target_shrinks_to_its_legs(True)
+    assert last[0] == person and last[1] != person  # the legs keep the old track; the body has a new one
+    assert tracker.target == last[1] and tracker.reacquired == 1
+    assert tracker.target_json()["position_m"][2] == pytest.approx(2.5)
+    person, last, tracker = _target_shrinks_to_its_legs(False)
+    assert tracker.target == person  # the paper's tracker stays on the legs
+
+
+def test_the_target_is_never_reacquired_on_someone_seen_beside_it():
+    person, last, tracker = _target_shrinks_to_its_legs(True, beside=True)
+    assert last[0] == person and last[1] != person
+    assert tracker.target == person and tracker.reacquired == 0
+    # the same comer, never seen beside the target, fits well enough to be taken for it
+    tracker = Tracker(TrackingParams())
+    t = T0
+    for k in range(20):
+        ids = tracker.update([obs(WHOLE, 2.5, ellipse_mask())], t).ids
+        if k == 10:
+            tracker.select_track(ids[0])
+        t += FRAME
+    for k in range(1, 16):
+        tracker.update([obs((300, 100 + 20 * k, 380, 440), 2.5)], t)
+        t += FRAME
+    last = tracker.update([obs((300, 400, 380, 440), 2.5), obs((230, 100, 310, 440), 2.5, ellipse_mask())], t).ids
+    assert tracker.target == last[1] != ids[0]

@@ -97,6 +97,13 @@ class TrackingParams:
             the user clicked, grown into (or lying on) the whole person. Only for ``inherit_s``
             seconds after a selection: later, a cluster covering the target is someone walking
             into them, not the rest of them.
+        reacquire: beyond the paper: the tracker keeps a model of the target — its last
+            ``reacquire_views`` whole views (boxes clear of the image border, not much smaller than
+            the others) — and when the target's own cluster does not fit that model (d_bbox + d22
+            at or above ``reacquire_threshold``) or is missing, the cluster of another track that
+            fits it, within ``reacquire_m + reacquire_mps · t`` of the target's last whole view (t
+            seconds ago), becomes the target: the person the user picked, come back into view on a
+            track that a fragment of them started, while their old track lives on in a piece.
         merge_hold_s, merge_growth: a cluster whose area is more than ``merge_growth`` times the
             median area of its object's kept appearances (the object run together with another
             one, see the module doc) keeps the object alive and its id but adds no appearance, for
@@ -124,19 +131,25 @@ class TrackingParams:
     position_weight: float = 1.0
     inherit_target: bool = True
     inherit_s: float = 2.0
+    reacquire: bool = True
+    reacquire_threshold: float = 0.4
+    reacquire_m: float = 0.5
+    reacquire_mps: float = 1.5
+    reacquire_views: int = 30
 
     def __post_init__(self) -> None:
         if isinstance(self.reidentify_overlap_s, bool) or not isinstance(self.reidentify_overlap_s, int | float) \
                 or not 0 <= self.reidentify_overlap_s < math.inf:
             raise ValueError(f"reidentify_overlap_s must be a number of seconds >= 0, got {self.reidentify_overlap_s!r}")
         for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
-                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth", "inherit_s"):
+                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth", "inherit_s", "reacquire_threshold",
+                     "reacquire_m", "reacquire_mps"):
             value = getattr(self, name)
             if value is None and name in ("gate_m", "merge_hold_s"):
                 continue
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        for name in ("history", "width", "height", "tentative_seen"):
+        for name in ("history", "width", "height", "tentative_seen", "reacquire_views"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -145,7 +158,7 @@ class TrackingParams:
             raise ValueError(f"position_weight must be a number >= 0, got {self.position_weight!r}")
         if not self.merge_growth > 1:
             raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
-        for name in ("reidentify", "inherit_target"):
+        for name in ("reidentify", "inherit_target", "reacquire"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -174,10 +187,11 @@ class _Appearance:
 
 
 class _Object:
-    __slots__ = ("appearances", "first_seen", "id", "last_seen", "seen")
+    __slots__ = ("apart", "appearances", "first_seen", "id", "last_seen", "seen")
 
     def __init__(self, object_id: int, history: int, timestamp: int) -> None:
         self.id = object_id
+        self.apart = False  # seen beside the target (not inside its box) while the target was whole
         self.appearances: deque[_Appearance] = deque(maxlen=history)
         self.first_seen = self.last_seen = timestamp
         self.seen = 0
@@ -218,6 +232,9 @@ class Tracker:
         self.held = 0  # clusters taken for merges of several objects
         self.inherited = 0  # times the target moved on to a larger cluster covering it
         self._selected_at: int | None = None  # device time of the last selection
+        self.reacquired = 0  # times the target moved to another track that fits its model
+        self._views: deque[_Appearance] = deque(maxlen=self.params.reacquire_views)  # the target's model
+        self._view_at: int | None = None  # device time of the newest view in it
 
     # --- matching ----------------------------------------------------------------------------------
     def update(self, observations: Sequence[Observation], timestamp: int) -> FrameTracks:
@@ -255,6 +272,8 @@ class Tracker:
         if p.inherit_target and self.target is not None and self._selected_at is not None \
                 and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
             self._inherit_target(observations, ids, timestamp)
+        if p.reacquire and self.target is not None:
+            self._reacquire(observations, shapes, ids, timestamp)
         return self._publish(list(observations), ids, timestamp)
 
     def _forget(self, now: int) -> None:
@@ -389,6 +408,81 @@ class Tracker:
             log.debug("target %d continues as track %d", self.target, best)
             self.target = best
             self.inherited += 1
+            self._new_target()  # the selection was a part: the model is the whole's
+
+    def _reacquire(self, observations: Sequence[Observation], shapes: list[ShapeMask], ids: list[int],
+                   now: int) -> None:
+        """Keep the target's model up to date from its own cluster; when that cluster does not fit the
+        model (or the target went unseen), hand the target to the track whose cluster fits it best
+        near where the target was last seen whole (see :class:`TrackingParams`)."""
+        p = self.params
+        views = self._views
+        own = next((i for i, object_id in enumerate(ids) if object_id == self.target), None)
+        if not views:
+            obj = self._objects.get(self.target) if self.target is not None else None
+            if obj is not None:  # a selection: the model starts from the track's own whole views
+                views.extend(a for a in obj.appearances if not _at_border(a.bbox, p))
+                self._view_at = views[-1].timestamp if views else None
+            if not views:  # none yet (the target is entering the image): nothing to reacquire with
+                return
+        own_score = self._fit(observations[own], shapes[own]) if own is not None else math.inf
+        if own_score < p.reacquire_threshold:
+            self._add_view(observations[own], shapes[own], now)
+            # what is seen beside the target, not as a part of it, is something else for good
+            self._mark_apart(observations[own].bbox, observations, ids)
+            return
+        assert self._view_at is not None
+        reach = p.reacquire_m + p.reacquire_mps * max(now - self._view_at, 0) / TICKS_PER_S
+        anchor = views[-1].centroid
+        best, best_score = None, min(p.reacquire_threshold, own_score)
+        for i, (obs, object_id) in enumerate(zip(observations, ids)):
+            if object_id == self.target or self._objects[object_id].apart or math.dist(obs.centroid_m, anchor) > reach:
+                continue
+            score = self._fit(obs, shapes[i])
+            if score < best_score:
+                best, best_score = i, score
+        if best is not None:
+            log.debug("target %d reacquired as track %d (fit %.2f)", self.target, ids[best], best_score)
+            self.target = ids[best]
+            self.reacquired += 1
+            self._add_view(observations[best], shapes[best], now)
+        elif own is not None and not _at_border(observations[own].bbox, p) \
+                and math.dist(observations[own].centroid_m, anchor) <= reach:
+            self._add_view(observations[own], shapes[own], now, fitted=False)
+
+    def _model_size(self) -> float:
+        """The target's size in the model: the 90th percentile of its views' area × depth² (pixels
+        at 1 m: a person's size whatever their distance)."""
+        return float(np.percentile([v.area * v.centroid[2] ** 2 for v in self._views], 90))
+
+    def _fit(self, obs: Observation, shape: ShapeMask) -> float:
+        """How well a cluster fits the target's model: the least d_bbox + d22/32 over its views,
+        d22 computed only where d_bbox alone can still beat the best; infinite for a cluster less
+        than half the target's size (a piece of it, however well its box fits)."""
+        p = self.params
+        if obs.area * obs.centroid_m[2] ** 2 < 0.5 * self._model_size():
+            return math.inf
+        box = np.asarray(obs.bbox, dtype=np.float64)
+        rough = np.array([float(np.abs(v.bbox - box).sum()) for v in self._views]) / p.diagonal
+        best = math.inf
+        for m in np.argsort(rough, kind="stable").tolist():
+            if rough[m] >= best:
+                break
+            best = min(best, float(rough[m]) + shape.d22(self._views[m].shape) / MASK_SIZE)
+        return best
+
+    def _add_view(self, obs: Observation, shape: ShapeMask, now: int, fitted: bool = True) -> None:
+        """A whole view (clear of the border, at least half the target's size) joins the model.
+        An unfitted one (the target's own cluster, changed beyond the model) only when no other fits."""
+        p = self.params
+        if _at_border(obs.bbox, p):
+            return
+        if self._views and obs.area * obs.centroid_m[2] ** 2 < 0.5 * self._model_size():
+            return
+        if not fitted and self._view_at is not None and now - self._view_at < TICKS_PER_S // 2:
+            return  # a shape change is taken in at most twice a second, so a passing fragment cannot take over
+        self._views.append(_Appearance(obs, shape, now))
+        self._view_at = now
 
     def _reidentify(self, observations: list[Observation], shapes: list[ShapeMask], ids: list[int],
                     now: int) -> list[int]:
@@ -489,6 +583,7 @@ class Tracker:
             raise SelectionError(f"no live track {track!r}", "track")
         self.target = track
         self._selected_at = self._now
+        self._new_target()
         return track
 
     def select_pixel(self, u: float, v: float) -> int:
@@ -508,10 +603,33 @@ class Tracker:
                   for obs in frame.observations]
         self.target = frame.ids[int(np.argmin(scores))]
         self._selected_at = self._now
+        self._new_target()
         return self.target
 
     def select_none(self) -> None:
         self.target = None
+        self._new_target()
+
+    def _new_target(self) -> None:
+        """A selection: the target's model starts afresh, and what the last frame shows beside the
+        target (outside its box) is something else."""
+        self._views.clear()
+        for obj in self._objects.values():
+            obj.apart = False
+        frame = self._last
+        if frame is not None and self.target in frame.ids:
+            self._mark_apart(frame.observations[frame.ids.index(self.target)].bbox, frame.observations, frame.ids)
+
+    def _mark_apart(self, box: Any, observations: Sequence[Observation], ids: Sequence[int]) -> None:
+        """Every other track whose cluster lies mostly outside the target's ``box``: seen beside it."""
+        x0, y0, x1, y1 = box
+        for obs, object_id in zip(observations, ids):
+            obj = self._objects.get(object_id)
+            if object_id != self.target and obj is not None:
+                bx0, by0, bx1, by1 = obs.bbox
+                inside = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0)
+                if inside < 0.5 * max((bx1 - bx0) * (by1 - by0), 1):
+                    obj.apart = True
 
 
 def _at_border(bbox: Any, p: TrackingParams) -> bool:
