@@ -510,3 +510,28 @@ def test_the_target_is_never_reacquired_on_someone_seen_beside_it():
         t += FRAME
     last = tracker.update([obs((300, 400, 380, 440), 2.5), obs((230, 100, 310, 440), 2.5, ellipse_mask())], t).ids
     assert tracker.target == last[1] != ids[0]
+
+
+def test_pieces_of_one_stacked_by_an_occluder_are_folded_back_together():
+    """A person cut in two by an occluder (one piece keeps their track, the other starts another,
+    stacked above or below it at their depth) for 0.5 s; then the piece that kept the track is hidden
+    and the other piece grows back into the whole person: its track is folded into the person's,
+    since pieces stacked one above the other were never seen side by side."""
+    tracker = Tracker()
+    upper, lower = (300, 100, 380, 260), (300, 270, 380, 440)
+    t = T0
+    for _ in range(20):
+        person = tracker.update([obs(WHOLE, 2.5, ellipse_mask())], t).ids[0]
+        t += FRAME
+    for _ in range(15):
+        ids = tracker.update([obs(upper, 2.5, ellipse_mask()), obs(lower, 2.55, ellipse_mask())], t).ids
+        t += FRAME
+    assert person in ids and len(set(ids)) == 2
+    kept_upper = ids[0] == person
+    piece = ids[1] if kept_upper else ids[0]
+    for k in range(1, 8):  # the other piece grows back into the whole person; the person's piece is gone
+        box = (300, 270 - 24 * k, 380, 440) if kept_upper else (300, 100, 380, 260 + 26 * k)
+        last = tracker.update([obs(box, 2.52, ellipse_mask())], t).ids
+        t += FRAME
+    assert last == [person] and piece not in tracker.live_tracks()
+    assert tracker.reidentified >= 1

@@ -25,7 +25,8 @@ Beyond the paper, both switchable, both using the 3-D centroids the clusters car
 * **re-identification** (``reidentify``): an object first seen less than ``reidentify_s`` ago whose
   cluster matches an older object not seen in this frame (d_bbox + d22 below
   ``reidentify_threshold``, its 3-D centroid within ``reidentify_m`` of one of the older object's
-  appearances) is folded into that older object, which keeps its id. This re-attaches a
+  appearances, the two not seen side by side for longer than ``reidentify_overlap_s``) is folded
+  into that older object, which keeps its id. This re-attaches a
   person to their track after someone walked in front of them: during the occlusion the emerging
   part of them is a new cluster while the vanishing part still carries the old object.
 """
@@ -56,6 +57,8 @@ SELECT_SIZE_PX = 0.05
 #: covers at most this share of the image (walls and floors are not the rest of a person)
 INHERIT_MAX_GROWTH = 20.0
 INHERIT_MAX_SHARE = 0.4
+#: re-identification: two clusters stacked one above the other within this depth are pieces of one thing
+STACKED_M = 0.3
 
 
 class SelectionError(LookupError):
@@ -87,8 +90,10 @@ class TrackingParams:
             an older one.
         reidentify_m: and only if its cluster's 3-D centroid is within this of one of the older
             object's kept appearances, metres (however long ago that was).
-        reidentify_overlap_s: and only if the two were seen together for at most this long (the
-            vanishing and the emerging part of one person overlap briefly; two people do not).
+        reidentify_overlap_s: and only if the two were seen together for at most this long, not
+            counting frames where their clusters were stacked one above the other at one depth
+            (pieces of one person an occluder cut in two); two people side by side add up.
+            Nothing folds into the target's track before the target was once seen whole.
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
@@ -187,10 +192,11 @@ class _Appearance:
 
 
 class _Object:
-    __slots__ = ("apart", "appearances", "first_seen", "id", "last_seen", "seen")
+    __slots__ = ("apart", "appearances", "beside", "first_seen", "id", "last_seen", "seen")
 
     def __init__(self, object_id: int, history: int, timestamp: int) -> None:
         self.id = object_id
+        self.beside: dict[int, int] = {}  # other object id → device ticks both were seen side by side
         self.apart = False  # seen beside the target (not inside its box) while the target was whole
         self.appearances: deque[_Appearance] = deque(maxlen=history)
         self.first_seen = self.last_seen = timestamp
@@ -234,6 +240,7 @@ class Tracker:
         self._selected_at: int | None = None  # device time of the last selection
         self.reacquired = 0  # times the target moved to another track that fits its model
         self._views: deque[_Appearance] = deque(maxlen=self.params.reacquire_views)  # the target's model
+        self._frame_at: int | None = None  # device time of the previous frame
         self._view_at: int | None = None  # device time of the newest view in it
 
     # --- matching ----------------------------------------------------------------------------------
@@ -268,6 +275,7 @@ class Tracker:
             obj.add(_Appearance(obs, shape, timestamp))
             ids.append(obj.id)
         if p.reidentify:
+            self._count_beside(observations, ids, timestamp)
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
         if p.inherit_target and self.target is not None and self._selected_at is not None \
                 and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
@@ -484,6 +492,31 @@ class Tracker:
         self._views.append(_Appearance(obs, shape, now))
         self._view_at = now
 
+    def _count_beside(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
+        """Add this frame's duration to every pair of objects seen together in it, except pieces of
+        one thing: stacked boxes (sharing at least half the narrower one's width, overlapping by at
+        most a quarter of the shorter one's height) at depths within ``STACKED_M`` — a head above a
+        body, legs below a torso an occluder cut off."""
+        last = self._frame_at
+        self._frame_at = now
+        if last is None or len(ids) < 2:
+            return
+        step = min(max(now - last, 0), TICKS_PER_S // 10)
+        boxes = np.array([o.bbox for o in observations], dtype=np.float64)
+        depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+        across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
+        down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+        width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+        stacked = (across >= 0.5 * np.minimum(width[:, None], width[None, :])) \
+            & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
+            & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
+        beside = ~stacked
+        for i, j in zip(*np.nonzero(np.triu(beside, 1))):
+            a, b = self._objects[ids[i]], self._objects[ids[j]]
+            if a is not b:
+                a.beside[b.id] = a.beside.get(b.id, 0) + step
+                b.beside[a.id] = b.beside.get(a.id, 0) + step
+
     def _reidentify(self, observations: list[Observation], shapes: list[ShapeMask], ids: list[int],
                     now: int) -> list[int]:
         """Fold new objects into older, unseen ones that match their cluster (see the module doc).
@@ -502,11 +535,12 @@ class Tracker:
         pairs: list[tuple[float, int, int]] = []
         for i in young:
             newcomer = self._objects[ids[i]]
-            # two objects seen together for longer than reidentify_overlap_s are two things (a passer
-            # who walked into the target is not the target coming back)
+            # two objects seen side by side for longer than reidentify_overlap_s are two things (a
+            # passer who walked into the target is not the target coming back); pieces of one, seen
+            # stacked while an occluder cut it, are not
             overlap = p.reidentify_overlap_s * TICKS_PER_S
             older = [o for o in self._objects.values() if o.id not in seen_now and o.first_seen < newcomer.first_seen
-                     and o.last_seen - newcomer.first_seen <= overlap]
+                     and newcomer.beside.get(o.id, 0) <= overlap]
             apps = [a for o in older for a in o.appearances]
             if not apps:
                 continue
@@ -528,6 +562,8 @@ class Tracker:
         for _d, i, old_id in sorted(pairs):
             if i in done_obs or old_id in done_old:
                 continue
+            if p.reacquire and old_id == self.target and not self._views:
+                continue  # nothing folds into the target's track before the target was once seen whole
             self._fold(self._objects[ids[i]], self._objects[old_id])
             ids[i] = old_id
             done_obs.add(i)
@@ -537,6 +573,11 @@ class Tracker:
     def _fold(self, young: _Object, old: _Object) -> None:
         for appearance in young.appearances:
             old.appearances.append(appearance)
+        for other_id, ticks in young.beside.items():
+            other = self._objects.get(other_id)
+            if other is not None and other is not old:
+                old.beside[other_id] = old.beside.get(other_id, 0) + ticks
+                other.beside[old.id] = other.beside.get(old.id, 0) + other.beside.pop(young.id, 0)
         old.seen += young.seen
         old.last_seen = max(old.last_seen, young.last_seen)
         del self._objects[young.id]
