@@ -535,3 +535,27 @@ def test_pieces_of_one_stacked_by_an_occluder_are_folded_back_together():
         t += FRAME
     assert last == [person] and piece not in tracker.live_tracks()
     assert tracker.reidentified >= 1
+
+
+def test_a_track_that_jumped_to_another_thing_loses_what_was_seen_of_the_old_one():
+    """A box beside the target (so its track may never become the target) is hidden for a moment;
+    its track then comes back on a cluster 0.55 m deeper — another thing. From then on that track
+    counts as never seen beside the target; back where it was, it would still count."""
+    def hide_then_show(depth: float) -> tuple[int, list[int], Tracker]:
+        tracker = Tracker()
+        crate, t = (500, 300, 560, 380), T0
+        for k in range(20):
+            target, box = tracker.update([obs(WHOLE, 2.5, ellipse_mask()), obs(crate, 3.0)], t).ids
+            if k == 5:
+                tracker.select_track(target)
+            t += FRAME
+        assert tracker._objects[box].apart
+        for _ in range(6):  # both hidden (the target's own view would mark it again)
+            tracker.update([], t)
+            t += FRAME
+        return box, tracker.update([obs(crate, depth)], t).ids, tracker
+
+    box, ids, tracker = hide_then_show(3.05)
+    assert ids == [box] and tracker._objects[box].apart
+    box, ids, tracker = hide_then_show(3.55)
+    assert ids == [box] and not tracker._objects[box].apart

@@ -59,6 +59,8 @@ INHERIT_MAX_GROWTH = 20.0
 INHERIT_MAX_SHARE = 0.4
 #: re-identification: two clusters stacked one above the other within this depth are pieces of one thing
 STACKED_M = 0.3
+#: a track whose cluster jumps this far (metres) between appearances has moved on to another thing
+MOVED_ON_M = 0.5
 
 
 class SelectionError(LookupError):
@@ -203,6 +205,8 @@ class _Object:
         self.seen = 0
 
     def add(self, appearance: _Appearance) -> None:
+        if self.appearances and float(np.linalg.norm(appearance.centroid - self.appearances[-1].centroid)) > MOVED_ON_M:
+            self.apart = False  # the track moved on to another thing: what was seen of the old one is void
         self.appearances.append(appearance)
         self.last_seen = appearance.timestamp
         self.seen += 1
@@ -437,7 +441,7 @@ class Tracker:
         if own_score < p.reacquire_threshold:
             self._add_view(observations[own], shapes[own], now)
             # what is seen beside the target, not as a part of it, is something else for good
-            self._mark_apart(observations[own].bbox, observations, ids)
+            self._mark_apart(observations[own], observations, ids)
             return
         assert self._view_at is not None
         reach = p.reacquire_m + p.reacquire_mps * max(now - self._view_at, 0) / TICKS_PER_S
@@ -466,9 +470,11 @@ class Tracker:
     def _fit(self, obs: Observation, shape: ShapeMask) -> float:
         """How well a cluster fits the target's model: the least d_bbox + d22/32 over its views,
         d22 computed only where d_bbox alone can still beat the best; infinite for a cluster less
-        than half the target's size (a piece of it, however well its box fits)."""
+        than half the target's size (a piece of it, however well its box fits) or more than twice it
+        (a wall)."""
         p = self.params
-        if obs.area * obs.centroid_m[2] ** 2 < 0.5 * self._model_size():
+        size = obs.area * obs.centroid_m[2] ** 2
+        if not 0.5 * (model := self._model_size()) <= size <= 2.0 * model:
             return math.inf
         box = np.asarray(obs.bbox, dtype=np.float64)
         rough = np.array([float(np.abs(v.bbox - box).sum()) for v in self._views]) / p.diagonal
@@ -659,17 +665,20 @@ class Tracker:
             obj.apart = False
         frame = self._last
         if frame is not None and self.target in frame.ids:
-            self._mark_apart(frame.observations[frame.ids.index(self.target)].bbox, frame.observations, frame.ids)
+            self._mark_apart(frame.observations[frame.ids.index(self.target)], frame.observations, frame.ids)
 
-    def _mark_apart(self, box: Any, observations: Sequence[Observation], ids: Sequence[int]) -> None:
-        """Every other track whose cluster lies mostly outside the target's ``box``: seen beside it."""
-        x0, y0, x1, y1 = box
+    def _mark_apart(self, target: Observation, observations: Sequence[Observation], ids: Sequence[int]) -> None:
+        """Every other track seen beside the target's cluster: its box mostly outside the target's
+        and either clear of it or at another depth (a limb sticking out of the target's box at the
+        target's depth is a part of it)."""
+        x0, y0, x1, y1 = target.bbox
         for obs, object_id in zip(observations, ids):
             obj = self._objects.get(object_id)
             if object_id != self.target and obj is not None:
                 bx0, by0, bx1, by1 = obs.bbox
                 inside = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0)
-                if inside < 0.5 * max((bx1 - bx0) * (by1 - by0), 1):
+                if inside < 0.5 * max((bx1 - bx0) * (by1 - by0), 1) \
+                        and (inside == 0 or abs(obs.centroid_m[2] - target.centroid_m[2]) > STACKED_M):
                     obj.apart = True
 
 
