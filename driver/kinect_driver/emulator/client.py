@@ -21,7 +21,6 @@ import itertools
 import socket
 import threading
 import time
-from collections import deque
 from typing import Any
 from urllib.parse import urlsplit
 
@@ -36,7 +35,7 @@ from .constants import (
     LIBUSB_ERROR_NOT_FOUND,
     TRANSFER_NO_DEVICE,
 )
-from .isolib import IDLE, QUEUED, Transfer, as_address
+from .isolib import IDLE, QUEUED, EventContext, Transfer, as_address, handle_events
 from .link import Buffer, Link, LinkClosed, Ref
 from .server import _FORWARDED, SCHEME
 
@@ -146,47 +145,12 @@ class _Session:
             self._reader.join(5.0)
 
 
-class _Context:
-    """The ``ctx`` the driver passes back: completed transfers waiting for an event-handling call."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition(threading.Lock())
-        self._done: deque[tuple[Transfer, int]] = deque()
-        self._interrupted = False
-
-    def complete(self, transfer: Transfer, status: int) -> None:
-        with self._cond:
-            self._done.append((transfer, status))
-            self._cond.notify_all()
-
-    def interrupt(self) -> None:
-        with self._cond:
-            self._interrupted = True
-            self._cond.notify_all()
-
-    def take(self, timeout: float) -> list[tuple[Transfer, int]]:
-        deadline = time.monotonic() + max(timeout, 0.0)
-        with self._cond:
-            while not self._done and not self._interrupted:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                self._cond.wait(remaining)
-            self._interrupted = False
-            items = list(self._done)
-            self._done.clear()
-        return items
-
-    def __repr__(self) -> str:
-        return f"<libusb context of a remote emulator at {id(self):#x}>"
-
-
 class RemoteIsoLib:
     """libusb's asynchronous calls, carried out by the server's emulator (usb-seam.md §2)."""
 
     def __init__(self, client: EmulatorClient) -> None:
         self._client = client
-        self.ctx = _Context()
+        self.ctx = EventContext()
         self._transfers: dict[int, Transfer] = {}
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
@@ -232,20 +196,7 @@ class RemoteIsoLib:
         def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
             t0 = time.thread_time()
             try:
-                flag = getattr(completed, "contents", completed)
-                if flag is not None and getattr(flag, "value", flag):
-                    return 0
-                timeval = getattr(tv, "contents", tv)
-                timeout = 60.0 if timeval is None else timeval.tv_sec + timeval.tv_usec / 1e6
-                deadline = time.monotonic() + max(timeout, 0.0)
-                if not lib._event_lock.acquire(timeout=max(timeout, 0.0)):
-                    return 0
-                try:
-                    for t, status in lib.ctx.take(deadline - time.monotonic()):
-                        lib._run_callback(t, status)
-                finally:
-                    lib._event_lock.release()
-                return 0
+                return handle_events(lib.ctx, lib._event_lock, tv, completed, lib._run_callback)
             finally:
                 lib._caller_cpu += time.thread_time() - t0
 
@@ -306,7 +257,7 @@ class RemoteIsoLib:
             ctypes.memmove(s.buffer, (ctypes.c_char * size).from_buffer(payload), size)
         n = min(n, t.n_alloc)
         t.desc[:n, 1:] = np.frombuffer(desc, dtype=np.uint32, count=2 * n).reshape(n, 2)
-        self.ctx.complete(t, status)
+        self.ctx.complete([(t, status)])
 
     def lost(self) -> None:
         """The link is gone: every transfer in flight completes as after an unplug."""
@@ -315,7 +266,7 @@ class RemoteIsoLib:
         for t in queued:
             t.desc[: t.n, 1] = 0
             t.desc[: t.n, 2] = TRANSFER_NO_DEVICE
-            self.ctx.complete(t, TRANSFER_NO_DEVICE)
+            self.ctx.complete([(t, TRANSFER_NO_DEVICE)])
 
     def _run_callback(self, t: Transfer, status: int) -> None:
         s = t.struct

@@ -181,6 +181,28 @@ class EventContext:
         return f"<emulated libusb context at {id(self):#x}>"
 
 
+def handle_events(ctx: EventContext, event_lock: threading.RLock, tv: Any, completed: Any,
+                  run_callback: Callable[[Transfer, int], None]) -> int:
+    """``libusb_handle_events_timeout_completed`` over ``ctx``: 0 at once if ``*completed`` is set,
+    else wait up to ``tv`` for completions and run their callbacks on this thread, in order."""
+    flag = _deref(completed)
+    if flag is not None and getattr(flag, "value", flag):
+        return 0
+    timeval = _deref(tv)
+    timeout = 60.0 if timeval is None else timeval.tv_sec + timeval.tv_usec / 1e6
+    # As libusb's event lock: one thread handles a context's events at a time, so callbacks run in
+    # completion order even with several event threads.
+    deadline = time.monotonic() + max(timeout, 0.0)
+    if not event_lock.acquire(timeout=max(timeout, 0.0)):
+        return 0
+    try:
+        for transfer, status in ctx.take(deadline - time.monotonic()):
+            run_callback(transfer, status)
+    finally:
+        event_lock.release()
+    return 0
+
+
 # resolve(transfer) -> (0, wire, max packet size) or (libusb error, None, 0); sets transfer.handle.
 Resolver = Callable[[Transfer], tuple[int, Any, int]]
 
@@ -238,22 +260,7 @@ class IsoLib:
 
         @clocked
         def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
-            flag = _deref(completed)
-            if flag is not None and getattr(flag, "value", flag):
-                return 0
-            timeval = _deref(tv)
-            timeout = 60.0 if timeval is None else timeval.tv_sec + timeval.tv_usec / 1e6
-            # As libusb's event lock: one thread handles a context's events at a time, so
-            # callbacks run in completion order even with several event threads.
-            deadline = time.monotonic() + max(timeout, 0.0)
-            if not self._event_lock.acquire(timeout=max(timeout, 0.0)):
-                return 0
-            try:
-                for transfer, status in self.ctx.take(deadline - time.monotonic()):
-                    self._run_callback(transfer, status)
-            finally:
-                self._event_lock.release()
-            return 0
+            return handle_events(self.ctx, self._event_lock, tv, completed, self._run_callback)
 
         def libusb_interrupt_event_handler(ctx: Any) -> None:
             self.ctx.interrupt()
@@ -339,4 +346,4 @@ class IsoLib:
 
 
 __all__ = ["FILLING", "IDLE", "QUEUED", "EventContext", "IsoLib", "IsoPacketDescriptor", "Transfer",
-           "TransferStruct", "as_address"]
+           "TransferStruct", "as_address", "handle_events"]
