@@ -453,7 +453,7 @@ def test_the_target_follows_a_covering_cluster_only_soon_after_the_selection():
 WHOLE, HAND = (300, 100, 380, 440), (330, 250, 350, 280)
 
 
-def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False) -> tuple[int, list[int], Tracker]:
+def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False, moved: int = 4) -> tuple[int, list[int], Tracker]:
     """A person (selected) with a hand inside their box as a second track; then their upper body
     disappears behind something, frame by frame, until only the legs show (their track lives on in
     that piece); then a whole body appears where they stood. Without ``beside`` it is theirs, come
@@ -477,7 +477,7 @@ def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False) -> tuple[
             frame.append(obs(other, 2.5, ellipse_mask()))
         assert tracker.update(frame, t).ids[0] == person
         t += FRAME
-    comer = shifted(WHOLE, dx=4) if not beside else other
+    comer = shifted(WHOLE, dx=moved) if not beside else other
     for _ in range(3):
         last = tracker.update([obs((300, 400, 380, 440), 2.5), obs(comer, 2.5, ellipse_mask())], t).ids
         t += FRAME
@@ -491,6 +491,9 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on():
     assert tracker.target_json()["position_m"][2] == pytest.approx(2.5)
     person, last, tracker = _target_shrinks_to_its_legs(False)
     assert tracker.target == person  # the paper's tracker stays on the legs
+    # back 120 px (0.6 m) to the side of where it was hidden: what must match is size and shape
+    person, last, tracker = _target_shrinks_to_its_legs(True, moved=120)
+    assert last[1] != person and tracker.target == last[1]
 
 
 def test_the_target_is_never_reacquired_on_someone_seen_beside_it():

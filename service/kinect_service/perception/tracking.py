@@ -468,7 +468,8 @@ class Tracker:
         return float(np.percentile([v.area * v.centroid[2] ** 2 for v in self._views], 90))
 
     def _fit(self, obs: Observation, shape: ShapeMask) -> float:
-        """How well a cluster fits the target's model: the least d_bbox + d22/32 over its views,
+        """How well a cluster fits the target's model: the least d_bbox (the boxes centred on each
+        other) + d22/32 over its views,
         d22 computed only where d_bbox alone can still beat the best; infinite for a cluster less
         than half the target's size (a piece of it, however well its box fits) or more than twice it
         (a wall)."""
@@ -476,8 +477,12 @@ class Tracker:
         size = obs.area * obs.centroid_m[2] ** 2
         if not 0.5 * (model := self._model_size()) <= size <= 2.0 * model:
             return math.inf
+        # boxes compared centred on each other: the target may have moved while out of sight, and
+        # where it may be is the reach's business; what must match is its size and shape
         box = np.asarray(obs.bbox, dtype=np.float64)
-        rough = np.array([float(np.abs(v.bbox - box).sum()) for v in self._views]) / p.diagonal
+        size = np.array([box[2] - box[0], box[3] - box[1]])
+        rough = np.array([2.0 * float(np.abs(np.array([v.bbox[2] - v.bbox[0], v.bbox[3] - v.bbox[1]]) - size).sum())
+                          for v in self._views]) / p.diagonal
         best = math.inf
         for m in np.argsort(rough, kind="stable").tolist():
             if rough[m] >= best:
@@ -577,8 +582,10 @@ class Tracker:
         return ids
 
     def _fold(self, young: _Object, old: _Object) -> None:
+        seen, last_seen = old.seen, old.last_seen
         for appearance in young.appearances:
-            old.appearances.append(appearance)
+            old.add(appearance)  # (a jump voids what was seen beside the old one, as in matching)
+        old.seen, old.last_seen = seen, last_seen
         for other_id, ticks in young.beside.items():
             other = self._objects.get(other_id)
             if other is not None and other is not old:
