@@ -248,18 +248,24 @@ class Service:
         stream = frame.stream
         publisher = self._publishers.get(stream)
         if publisher is not None and (publisher.matching_status.matching or (stream == "depth" and self.work.waiting())):
-            try:
-                data = depth_codecs.encode(
-                    frame.data, self.codecs[stream], units=units_for(frame.mode, stream),
-                    meta={"seq": frame.seq, "timestamp": frame.timestamp, "host_time_ns": frame.host_time_ns},
-                )
-            except (ValueError, depth_codecs.DecodeError) as err:
-                self.encode_errors += 1
-                log.error("encoding the %s frame failed: %s", stream, err)
-                return
-            self._latest.put(EncodedFrame(stream, data))
+            data = self._encode(frame)
+            if data is not None:
+                self._latest.put(EncodedFrame(stream, data))
         else:
             self._latest.put(frame)  # nobody yet: the publisher thread counts it skipped
+
+    def _encode(self, frame: CapturedFrame) -> bytes | None:
+        """The frame in its stream's codec; None (counted and logged) when the codec refuses it."""
+        stream = frame.stream
+        try:
+            return depth_codecs.encode(
+                frame.data, self.codecs[stream], units=units_for(frame.mode, stream),
+                meta={"seq": frame.seq, "timestamp": frame.timestamp, "host_time_ns": frame.host_time_ns},
+            )
+        except (ValueError, depth_codecs.DecodeError) as err:
+            self.encode_errors += 1
+            log.error("encoding the %s frame failed: %s", stream, err)
+            return None
 
     def _publish(self, frame: CapturedFrame | EncodedFrame) -> None:
         stream = frame.stream
@@ -272,17 +278,10 @@ class Service:
             if stream == "depth":
                 self.unclaimed += 1
             return
-        try:
-            if isinstance(frame, EncodedFrame):
-                data = frame.data  # encoded on capture, or a recording's frame republished as recorded
-            else:
-                data = depth_codecs.encode(
-                    frame.data, self.codecs[stream], units=units_for(frame.mode, stream),
-                    meta={"seq": frame.seq, "timestamp": frame.timestamp, "host_time_ns": frame.host_time_ns},
-                )
-        except (ValueError, depth_codecs.DecodeError) as err:
-            self.encode_errors += 1
-            log.error("encoding the %s frame failed: %s", stream, err)
+        # encoded on capture, or a recording's frame republished as recorded; else (a worker came
+        # since the frame was captured) encoded now
+        data = frame.data if isinstance(frame, EncodedFrame) else self._encode(frame)
+        if data is None:
             if parked is not None:
                 parked.query.drop()
             return

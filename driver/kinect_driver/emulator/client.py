@@ -35,7 +35,7 @@ from .constants import (
     LIBUSB_ERROR_NOT_FOUND,
     TRANSFER_NO_DEVICE,
 )
-from .isolib import IDLE, QUEUED, EventContext, Transfer, as_address, handle_events
+from .isolib import IDLE, QUEUED, CallerClock, EventContext, Transfer, as_address, handle_events
 from .link import Buffer, Link, LinkClosed, Ref
 from .server import _FORWARDED, SCHEME
 
@@ -155,7 +155,8 @@ class RemoteIsoLib:
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
         self._event_lock = threading.RLock()
-        self._caller_cpu = 0.0
+        self.clock = CallerClock()
+        clocked = self.clock.clocked
         lib = self
 
         def libusb_alloc_transfer(iso_packets: int) -> int:
@@ -174,12 +175,9 @@ class RemoteIsoLib:
             if found is not None and session is not None:
                 session.notify("free", addr)
 
+        @clocked
         def libusb_submit_transfer(transfer: Any) -> int:
-            t0 = time.thread_time()
-            try:
-                return lib._submit(as_address(transfer))
-            finally:
-                lib._caller_cpu += time.thread_time() - t0
+            return lib._submit(as_address(transfer))
 
         def libusb_cancel_transfer(transfer: Any) -> int:
             t = lib._lookup(as_address(transfer))
@@ -193,12 +191,9 @@ class RemoteIsoLib:
             except LinkClosed:
                 return LIBUSB_ERROR_NOT_FOUND
 
+        @clocked
         def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
-            t0 = time.thread_time()
-            try:
-                return handle_events(lib.ctx, lib._event_lock, tv, completed, lib._run_callback)
-            finally:
-                lib._caller_cpu += time.thread_time() - t0
+            return handle_events(lib.ctx, lib._event_lock, tv, completed, lib._run_callback)
 
         def libusb_interrupt_event_handler(ctx: Any) -> None:
             lib.ctx.interrupt()
@@ -213,7 +208,7 @@ class RemoteIsoLib:
     def caller_cpu_seconds(self) -> float:
         """Thread CPU these calls used on the driver's threads, the callbacks they ran excluded (on a
         real Kinect: libusb's and the kernel's work)."""
-        return self._caller_cpu
+        return self.clock.seconds
 
     def _lookup(self, addr: int) -> Transfer | None:
         with self._lock:
@@ -280,11 +275,7 @@ class RemoteIsoLib:
         fn = self._callbacks.get(address)
         if fn is None:
             fn = self._callbacks[address] = _CALLBACK(address)
-        t0 = time.thread_time()
-        try:
-            fn(t.addr)
-        finally:
-            self._caller_cpu -= time.thread_time() - t0  # the driver's own work
+        self.clock.outside(fn, t.addr)  # the driver's own work
 
 
 class RemoteDevice:

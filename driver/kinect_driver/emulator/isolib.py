@@ -181,6 +181,32 @@ class EventContext:
         return f"<emulated libusb context at {id(self):#x}>"
 
 
+class CallerClock:
+    """Thread CPU seconds a libusb stand-in spends on its callers' threads: the calls it is asked to
+    clock, less the callbacks it runs from them (those are the caller's own work)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+    def clocked(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def call(*args: Any) -> Any:
+            t0 = time.thread_time()
+            try:
+                return fn(*args)
+            finally:
+                self.seconds += time.thread_time() - t0  # under the GIL
+        call.__name__ = fn.__name__
+        return call
+
+    def outside(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run ``fn`` (a callback) without counting it."""
+        t0 = time.thread_time()
+        try:
+            return fn(*args)
+        finally:
+            self.seconds -= time.thread_time() - t0
+
+
 def handle_events(ctx: EventContext, event_lock: threading.RLock, tv: Any, completed: Any,
                   run_callback: Callable[[Transfer, int], None]) -> int:
     """``libusb_handle_events_timeout_completed`` over ``ctx``: 0 at once if ``*completed`` is set,
@@ -224,17 +250,8 @@ class IsoLib:
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
         self._event_lock = threading.RLock()
-        self._caller_cpu = 0.0  # thread CPU seconds spent in these functions on the callers' threads
-
-        def clocked(fn: Callable[..., Any]) -> Callable[..., Any]:
-            def call(*args: Any) -> Any:
-                t0 = time.thread_time()
-                try:
-                    return fn(*args)
-                finally:
-                    self._caller_cpu += time.thread_time() - t0  # under the GIL; callbacks are not counted
-            call.__name__ = fn.__name__
-            return call
+        self.clock = CallerClock()
+        clocked = self.clock.clocked
 
         def libusb_alloc_transfer(iso_packets: int) -> int:
             if not isinstance(iso_packets, int) or iso_packets < 0:
@@ -275,7 +292,7 @@ class IsoLib:
     def caller_cpu_seconds(self) -> float:
         """Thread CPU seconds this stand-in for libusb used on its callers' threads (submitting, event
         handling), the callbacks it ran excluded: on a real Kinect that work is libusb's and the kernel's."""
-        return self._caller_cpu
+        return self.clock.seconds
 
     def lookup(self, addr: int) -> Transfer | None:
         with self._lock:
@@ -338,12 +355,8 @@ class IsoLib:
         if fn is None:
             fn = _CALLBACK(address)
             self._callbacks[address] = fn
-        t0 = time.thread_time()
-        try:
-            fn(t.addr)
-        finally:
-            self._caller_cpu -= time.thread_time() - t0  # the driver's callback is the caller's own work
+        self.clock.outside(fn, t.addr)  # the driver's callback is the caller's own work
 
 
-__all__ = ["FILLING", "IDLE", "QUEUED", "EventContext", "IsoLib", "IsoPacketDescriptor", "Transfer",
+__all__ = ["FILLING", "IDLE", "QUEUED", "CallerClock", "EventContext", "IsoLib", "IsoPacketDescriptor", "Transfer",
            "TransferStruct", "as_address", "handle_events"]
