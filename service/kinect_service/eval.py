@@ -298,7 +298,7 @@ def _score_frame(ev: TrackingEval, det: Detection, update: Any, truth: Any, visi
     if target_id is not None and target_id in visible:
         person = visible[target_id]
         ev.target_frames += 1
-        box = next((b for b, i in zip(boxes, update.ids) if i == update.target), None)
+        box = next((t["bbox"] for t in update.tracks if t["id"] == update.target), None)  # all its pieces
         if box is not None and box_iou(box, person.bbox) >= IOU_MATCH:
             ev.target_kept += 1
         else:

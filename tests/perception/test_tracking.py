@@ -78,8 +78,8 @@ def test_a_far_away_cluster_starts_a_new_object():
     assert jumped[0] == second[1] and jumped[1] not in (first, second[1])
 
 
-def test_one_object_gets_at_most_one_cluster_per_frame():
-    tracker = Tracker(TrackingParams(reidentify=False))
+def test_one_object_gets_at_most_one_cluster_per_frame_as_in_the_paper():
+    tracker = Tracker(TrackingParams(reidentify=False, share_pieces=False))
     box = (200, 100, 300, 400)
     first = None
     for k in range(5):
@@ -90,6 +90,114 @@ def test_one_object_gets_at_most_one_cluster_per_frame():
     # two near-copies of it: one keeps the id, the other is new
     ids = tracker.update([obs(shifted(box, 1)), obs(shifted(box, -1))], T0 + 6 * FRAME).ids
     assert len(set(ids)) == 2 and first in ids
+
+
+# --- pieces of one thing ---------------------------------------------------------------------------
+def _walk_in(tracker: Tracker, box, frames: int = 5, z: float = 2.0) -> int:
+    for k in range(frames):
+        first = tracker.update([obs(box, z)], T0 + k * FRAME).ids[0]
+    return first
+
+
+def test_stacked_halves_share_the_object_and_its_track_is_the_box_around_them():
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, (200, 100, 300, 400))
+    upper, lower = obs((200, 100, 300, 250)), obs((202, 252, 300, 400))
+    frame = tracker.update([upper, lower], T0 + 5 * FRAME)
+    assert frame.ids == [first, first]
+    (track,) = frame.tracks
+    assert track["bbox"] == [200, 100, 300, 400]
+    # the position is the mean of both pieces' points: their centroids weighted by area
+    expected = np.average([upper.centroid_m, lower.centroid_m], axis=0, weights=[upper.area, lower.area])
+    assert track["position_m"] == pytest.approx(list(expected))
+    # only the larger piece became an appearance: the object still matches the whole next frame
+    assert tracker.update([obs((200, 100, 300, 400))], T0 + 6 * FRAME).ids == [first]
+
+
+def test_halves_at_different_depths_or_side_by_side_do_not_share():
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, (200, 100, 300, 400))
+    # the lower half 0.5 m behind: something else
+    ids = tracker.update([obs((200, 100, 300, 250)), obs((200, 250, 300, 400), 2.5)], T0 + 5 * FRAME).ids
+    assert len(set(ids)) == 2 and first in ids
+    # two near-copies side by side overlap in height: not stacked, two things
+    ids = tracker.update([obs((200, 100, 300, 400)), obs((202, 100, 302, 400))], T0 + 6 * FRAME).ids
+    assert len(set(ids)) == 2 and first in ids
+
+
+def test_the_two_sides_of_a_person_a_passer_cuts_in_two_share_their_object():
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, (200, 100, 300, 400), z=4.0)
+    passer = obs((240, 0, 262, 480), 2.0)
+    left, right = obs((200, 100, 240, 400), 4.0), obs((262, 100, 300, 400), 4.0)
+    ids = tracker.update([left, passer, right], T0 + 5 * FRAME).ids
+    assert ids[0] == ids[2] == first and ids[1] != first
+    # without the nearer cluster between them, the same two boxes are two things
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, (200, 100, 300, 400), z=4.0)
+    ids = tracker.update([left, right], T0 + 5 * FRAME).ids
+    assert len(set(ids)) == 2
+
+
+def test_an_unmatched_piece_entering_at_the_border_above_a_matched_one_joins_it():
+    tracker = Tracker(TrackingParams(reidentify=False))
+    legs = (600, 300, 640, 400)
+    first = _walk_in(tracker, legs, z=3.0)
+    head = obs((620, 100, 640, 280), 3.05, ellipse_mask())  # new, unlike the legs
+    assert tracker.update([obs(legs, 3.0), head], T0 + 5 * FRAME).ids == [first, first]
+    # a box 0.3 m behind the person's legs is not a part of them
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, legs, z=3.0)
+    ids = tracker.update([obs(legs, 3.0), obs((620, 100, 640, 280), 3.3, ellipse_mask())], T0 + 5 * FRAME).ids
+    assert ids[0] == first and ids[1] != first
+
+
+def test_pieces_joined_again_keep_the_oldest_id():
+    tracker = Tracker(TrackingParams(share_pieces=False))
+    whole = (200, 100, 300, 400)
+    first = _walk_in(tracker, whole)
+    # an occluder cuts it: the upper part keeps the id, the lower part starts a new object
+    t = T0 + 5 * FRAME
+    pieces = [(200, 100, 300, 230), (200, 300, 300, 400)]
+    for k in range(6):
+        ids = tracker.update([obs(b) for b in pieces], t + k * FRAME).ids
+    assert ids[0] == first and ids[1] != first
+    young = ids[1]
+    # whole again: whichever object the cluster matched, the oldest identity goes on, the piece ends
+    ids = tracker.update([obs(whole)], t + 6 * FRAME).ids
+    assert ids == [first] and young not in tracker.live_tracks()
+    assert tracker.absorbed >= 1
+
+
+def test_pieces_are_not_absorbed_by_a_cluster_at_another_depth():
+    tracker = Tracker(TrackingParams(share_pieces=False, reidentify_threshold=0.01))
+    small = (240, 200, 270, 260)
+    first = _walk_in(tracker, small, z=3.0)
+    # the small thing vanishes behind a large one 1 m in front of it: it is not a part of it
+    ids = tracker.update([obs((180, 100, 330, 420), 2.0)], T0 + 5 * FRAME).ids
+    assert ids != [first] and first in tracker.live_tracks()
+
+
+def test_reidentification_looks_where_an_occluded_object_walked_on_to():
+    def run(motion: bool) -> tuple[int, int]:
+        tracker = Tracker(TrackingParams(reidentify_motion=motion, share_pieces=False, absorb_pieces=False))
+        box = (100, 100, 160, 400)
+
+        def walker(k: int) -> Observation:  # walking right at 1 m/s, 4 m away (4.4 px per frame)
+            return obs(shifted(box, round(4.4 * k)), 4.0, x_m=-1.5 + k / 30)
+
+        for k in range(15):
+            first = tracker.update([walker(k)], T0 + k * FRAME).ids[0]
+        # hidden for 0.8 s behind a nearer thing, it comes out 0.83 m from where it was last seen
+        occluder = obs((300, 0, 340, 480), 1.5)
+        out = 14 + 25
+        tracker.update([occluder], T0 + (out - 1) * FRAME)
+        ids = tracker.update([walker(out), occluder], T0 + out * FRAME).ids
+        return first, ids[0]
+    first, again = run(True)
+    assert again == first
+    first, again = run(False)
+    assert again != first  # 1.2 m from where it was last seen: beyond reidentify_m without the motion
 
 
 # --- forgetting in device time ----------------------------------------------------------------------
@@ -255,6 +363,7 @@ def test_the_early_stop_gives_the_same_matches_as_an_exhaustive_search(seed):
     rng = np.random.default_rng(seed)
     # large history, nothing forgotten: an object's appearances are all the clusters it was given
     params = TrackingParams(history=1000, forget_s=1000.0, tentative_seen=1, reidentify=False, inherit_target=False,
+                            share_pieces=False, absorb_pieces=False,
                             tau_s=float(rng.uniform(0.3, 3.0)), match_threshold=float(rng.uniform(0.3, 1.2)),
                             position_weight=float(rng.choice([0.0, 1.0])),
                             gate_m=None if seed % 3 == 0 else 0.5)
@@ -356,7 +465,8 @@ def test_target_json():
 def _fragment_then_whole(whole_z: float, inherit: bool = True) -> tuple[int, int, int, Tracker]:
     """A head (the target) and the body below it as two tracks at 2 m, then one cluster covering both."""
     head, body = (300, 100, 340, 150), (285, 150, 355, 400)
-    tracker = Tracker(TrackingParams(inherit_target=inherit))
+    # (pieces neither share nor join again here: the rule under test is the target's inheritance)
+    tracker = Tracker(TrackingParams(inherit_target=inherit, share_pieces=False, absorb_pieces=False))
     t = T0
     for _ in range(10):
         head_id, body_id = tracker.update([obs(head, 2.0, ellipse_mask()), obs(body, whole_z)], t).ids
@@ -436,7 +546,7 @@ def test_reidentification_never_folds_two_objects_seen_together():
 
 def test_the_target_follows_a_covering_cluster_only_soon_after_the_selection():
     head, body = (300, 100, 340, 150), (285, 150, 355, 400)
-    tracker = Tracker(TrackingParams(inherit_s=2.0))
+    tracker = Tracker(TrackingParams(inherit_s=2.0, share_pieces=False, absorb_pieces=False))
     t = T0
     for _ in range(10):
         head_id, body_id = tracker.update([obs(head, 2.0, ellipse_mask()), obs(body, 2.05)], t).ids

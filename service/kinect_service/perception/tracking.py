@@ -29,6 +29,16 @@ Beyond the paper, both switchable, both using the 3-D centroids the clusters car
   into that older object, which keeps its id. This re-attaches a
   person to their track after someone walked in front of them: during the occlusion the emerging
   part of them is a new cluster while the vanishing part still carries the old object.
+
+And, beyond the paper, for things that an occluder or the image border cuts into pieces:
+
+* **pieces share an object** (``share_pieces``): a cluster whose best object was taken by a piece
+  of the same thing — stacked above or below it at its depth, or on the other side of a nearer
+  cluster that cuts the two apart — takes that object too, as does an unmatched cluster entering
+  at a side border with a matched one there. The object keeps only its largest piece's appearance,
+  and its published track is the box around all its pieces;
+* **pieces joined again** (``absorb_pieces``): objects that vanish into a cluster (their last box
+  inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id.
 """
 
 from __future__ import annotations
@@ -61,6 +71,19 @@ INHERIT_MAX_SHARE = 0.4
 STACKED_M = 0.3
 #: a track whose cluster jumps this far (metres) between appearances has moved on to another thing
 MOVED_ON_M = 0.5
+#: re-identification's motion: a track's velocity is fitted over its appearances of its last
+#: MOTION_S seconds (spanning at least MOTION_MIN_S), capped at MOTION_MAX_MPS (walking), and
+#: extrapolated at most MOTION_HORIZON_S
+MOTION_S = 0.5
+MOTION_MIN_S = 0.2
+MOTION_MAX_MPS = 2.0
+MOTION_HORIZON_S = 2.0
+#: pieces joined again: a piece's last box lies this much inside the whole's
+ABSORB_SHARE = 0.8
+#: the two sides of a thing cut in two: how far the occluder may fall short of the gap, pixels
+SPLIT_SLACK_PX = 4
+#: pieces entering at a side border: their depths agree within this share of the depth
+ENTERING_DEPTH_SHARE = 0.04
 
 
 class SelectionError(LookupError):
@@ -96,6 +119,17 @@ class TrackingParams:
             counting frames where their clusters were stacked one above the other at one depth
             (pieces of one person an occluder cut in two); two people side by side add up.
             Nothing folds into the target's track before the target was once seen whole.
+        reidentify_motion: the radius ``reidentify_m`` is also drawn around where each of the older
+            object's appearances would be now had the object kept its velocity (fitted over its
+            last 0.5 s, at most 2 m/s, extrapolated at most 2 s): someone who walked on behind an
+            occluder comes out further along.
+        absorb_pieces: objects seen in the previous frame and not in this one whose last box lies
+            ≥ 80 % inside a cluster's box at its depth (``STACKED_M``), and never seen beside its
+            object for longer than ``reidentify_overlap_s``, were pieces of it: the oldest of them
+            and the cluster's object keeps its id, the cluster takes it, the others end.
+        share_pieces: pieces of one thing may share an object in a frame (see the module doc):
+            stacked, or split by a nearer cluster that covers the gap between them, or entering at a
+            side border at depths within 4 %; the object keeps its largest piece's appearance.
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
@@ -108,9 +142,10 @@ class TrackingParams:
             ``reacquire_views`` whole views (boxes clear of the image border, not much smaller than
             the others) — and when the target's own cluster does not fit that model (d_bbox + d22
             at or above ``reacquire_threshold``) or is missing, the cluster of another track that
-            fits it, within ``reacquire_m + reacquire_mps · t`` of the target's last whole view (t
-            seconds ago), becomes the target: the person the user picked, come back into view on a
-            track that a fragment of them started, while their old track lives on in a piece.
+            fits it, within ``reacquire_m + reacquire_mps · t`` (at most ``reacquire_max_m``) of
+            the target's last whole view (t seconds ago), becomes the target: the person the user
+            picked, come back into view on a track that a fragment of them started, while their old
+            track lives on in a piece.
         merge_hold_s, merge_growth: a cluster whose area is more than ``merge_growth`` times the
             median area of its object's kept appearances (the object run together with another
             one, see the module doc) keeps the object alive and its id but adds no appearance, for
@@ -133,6 +168,8 @@ class TrackingParams:
     reidentify_threshold: float = 0.5
     reidentify_m: float = 0.7
     reidentify_overlap_s: float = 0.2
+    reidentify_motion: bool = True
+    absorb_pieces: bool = True
     merge_hold_s: float | None = None
     merge_growth: float = 1.8
     position_weight: float = 1.0
@@ -142,7 +179,9 @@ class TrackingParams:
     reacquire_threshold: float = 0.4
     reacquire_m: float = 0.5
     reacquire_mps: float = 1.5
+    reacquire_max_m: float = 2.5
     reacquire_views: int = 30
+    share_pieces: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.reidentify_overlap_s, bool) or not isinstance(self.reidentify_overlap_s, int | float) \
@@ -150,7 +189,7 @@ class TrackingParams:
             raise ValueError(f"reidentify_overlap_s must be a number of seconds >= 0, got {self.reidentify_overlap_s!r}")
         for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
                      "gate_m", "gate_mps", "merge_hold_s", "merge_growth", "inherit_s", "reacquire_threshold",
-                     "reacquire_m", "reacquire_mps"):
+                     "reacquire_m", "reacquire_mps", "reacquire_max_m"):
             value = getattr(self, name)
             if value is None and name in ("gate_m", "merge_hold_s"):
                 continue
@@ -165,7 +204,7 @@ class TrackingParams:
             raise ValueError(f"position_weight must be a number >= 0, got {self.position_weight!r}")
         if not self.merge_growth > 1:
             raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
-        for name in ("reidentify", "inherit_target", "reacquire"):
+        for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -215,6 +254,23 @@ class _Object:
         """Seen inside a merged cluster: kept alive, its appearances untouched."""
         self.last_seen = max(self.last_seen, timestamp)
 
+    def velocity(self) -> np.ndarray | None:
+        """The 3-D centroid's velocity, m/s: the least-squares line through the appearances of the
+        last ``MOTION_S`` before the newest; None when they span less than ``MOTION_MIN_S`` or
+        number fewer than 4."""
+        if len(self.appearances) < 4:
+            return None
+        newest = self.appearances[-1].timestamp
+        recent = [a for a in self.appearances if newest - a.timestamp <= MOTION_S * TICKS_PER_S]
+        t = np.array([(a.timestamp - newest) / TICKS_PER_S for a in recent])
+        if len(recent) < 4 or -t[0] < MOTION_MIN_S:
+            return None
+        y = np.array([a.centroid for a in recent])
+        t = t - t.mean()
+        slope = (t @ (y - y.mean(axis=0))) / float(t @ t)
+        speed = float(np.linalg.norm(slope))
+        return slope * (MOTION_MAX_MPS / speed) if speed > MOTION_MAX_MPS else slope
+
 
 @dataclass(frozen=True, slots=True)
 class FrameTracks:
@@ -239,6 +295,7 @@ class Tracker:
         self.target: int | None = None
         self._last: FrameTracks | None = None
         self.reidentified = 0  # new objects folded into older ones
+        self.absorbed = 0  # pieces that ended in the whole they were part of
         self.held = 0  # clusters taken for merges of several objects
         self.inherited = 0  # times the target moved on to a larger cluster covering it
         self._selected_at: int | None = None  # device time of the last selection
@@ -264,9 +321,17 @@ class Tracker:
         self._forget(timestamp)
         shapes = [ShapeMask(o.mask) for o in observations]
         owners = self._match(observations, shapes, timestamp)
+        largest: dict[int, int] = {}  # each object's largest cluster: the appearance it keeps
+        for i, owner in enumerate(owners):
+            if owner is not None and (owner not in largest or observations[i].area > observations[largest[owner]].area):
+                largest[owner] = i
         ids: list[int] = []
-        for obs, shape, owner in zip(observations, shapes, owners):
+        for i, (obs, shape, owner) in enumerate(zip(observations, shapes, owners)):
             obj = self._objects.get(owner) if owner is not None else None
+            if obj is not None and largest[owner] != i:
+                obj.hold(timestamp)  # a smaller piece of the object: its id, not its history
+                ids.append(obj.id)
+                continue
             if obj is not None and self._merged(obj, obs, timestamp):
                 obj.hold(timestamp)
                 ids.append(obj.id)
@@ -278,9 +343,12 @@ class Tracker:
                 self._next_id += 1
             obj.add(_Appearance(obs, shape, timestamp))
             ids.append(obj.id)
+        previous, self._frame_at = self._frame_at, timestamp
         if p.reidentify:
-            self._count_beside(observations, ids, timestamp)
+            self._count_beside(observations, ids, previous, timestamp)
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
+        if p.absorb_pieces and previous is not None:
+            ids = self._absorb(observations, ids, previous)
         if p.inherit_target and self.target is not None and self._selected_at is not None \
                 and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
             self._inherit_target(observations, ids, timestamp)
@@ -326,6 +394,8 @@ class Tracker:
         return apps, owner, weight, d_bbox
 
     def _match(self, observations: Sequence[Observation], shapes: list[ShapeMask], now: int) -> list[int | None]:
+        """Each cluster's object (None: a new one). With ``share_pieces``, pieces of one thing may
+        share an object (see :class:`TrackingParams`)."""
         n = len(observations)
         if n == 0 or not self._objects:
             return [None] * n
@@ -357,6 +427,8 @@ class Tracker:
         taken: set[int] = set()
         result: list[int | None] = [None] * n
         choice = [best(i, taken) for i in range(n)]
+        share = self.params.share_pieces
+        pieces = _stacked(observations) | _split(observations) if share else np.zeros((n, n), dtype=bool)
         open_ = set(range(n))
         while True:
             pending = [i for i in open_ if choice[i][0] is not None]
@@ -367,9 +439,26 @@ class Tracker:
             result[i] = object_id
             taken.add(object_id)
             open_.discard(i)
-            for j in open_:
+            holders = [k for k in range(n) if result[k] == object_id]
+            for j in list(open_):
                 if choice[j][0] == object_id:
-                    choice[j] = best(j, taken)
+                    if any(pieces[j, k] for k in holders):
+                        result[j] = object_id  # another piece of the same thing: it shares the object
+                        open_.discard(j)
+                        holders.append(j)
+                    else:
+                        choice[j] = best(j, taken)
+        if share:
+            # an unmatched piece coming in at a side border with a matched one (above or below it,
+            # at its depth): the two are one thing entering the image
+            matched = [k for k in range(n) if result[k] is not None]
+            for j in range(n):
+                if result[j] is None and _at_side(observations[j].bbox, self.params):
+                    z = observations[j].centroid_m[2]
+                    k = next((k for k in matched if pieces[j, k] and _at_side(observations[k].bbox, self.params)
+                              and abs(observations[k].centroid_m[2] - z) <= ENTERING_DEPTH_SHARE * z), None)
+                    if k is not None:
+                        result[j] = result[k]
         return result
 
     def _merged(self, obj: _Object, obs: Observation, now: int) -> bool:
@@ -429,7 +518,8 @@ class Tracker:
         near where the target was last seen whole (see :class:`TrackingParams`)."""
         p = self.params
         views = self._views
-        own = next((i for i, object_id in enumerate(ids) if object_id == self.target), None)
+        mine = [i for i, object_id in enumerate(ids) if object_id == self.target]
+        own = max(mine, key=lambda i: observations[i].area) if mine else None
         if not views:
             obj = self._objects.get(self.target) if self.target is not None else None
             if obj is not None:  # a selection: the model starts from the track's own whole views
@@ -444,7 +534,7 @@ class Tracker:
             self._mark_apart(observations[own], observations, ids)
             return
         assert self._view_at is not None
-        reach = p.reacquire_m + p.reacquire_mps * max(now - self._view_at, 0) / TICKS_PER_S
+        reach = min(p.reacquire_m + p.reacquire_mps * max(now - self._view_at, 0) / TICKS_PER_S, p.reacquire_max_m)
         anchor = views[-1].centroid
         best, best_score = None, min(p.reacquire_threshold, own_score)
         for i, (obs, object_id) in enumerate(zip(observations, ids)):
@@ -503,25 +593,15 @@ class Tracker:
         self._views.append(_Appearance(obs, shape, now))
         self._view_at = now
 
-    def _count_beside(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
+    def _count_beside(self, observations: Sequence[Observation], ids: list[int], last: int | None, now: int) -> None:
         """Add this frame's duration to every pair of objects seen together in it, except pieces of
         one thing: stacked boxes (sharing at least half the narrower one's width, overlapping by at
         most a quarter of the shorter one's height) at depths within ``STACKED_M`` — a head above a
         body, legs below a torso an occluder cut off."""
-        last = self._frame_at
-        self._frame_at = now
         if last is None or len(ids) < 2:
             return
         step = min(max(now - last, 0), TICKS_PER_S // 10)
-        boxes = np.array([o.bbox for o in observations], dtype=np.float64)
-        depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
-        across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
-        down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
-        width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-        stacked = (across >= 0.5 * np.minimum(width[:, None], width[None, :])) \
-            & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
-            & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
-        beside = ~stacked
+        beside = ~_stacked(observations)
         for i, j in zip(*np.nonzero(np.triu(beside, 1))):
             a, b = self._objects[ids[i]], self._objects[ids[j]]
             if a is not b:
@@ -540,7 +620,12 @@ class Tracker:
         p = self.params
         young_after = now - p.reidentify_s * TICKS_PER_S
         seen_now = set(ids)
-        young = [i for i, object_id in enumerate(ids) if self._objects[object_id].first_seen >= young_after]
+        primary: dict[int, int] = {}  # each young object's largest cluster (pieces share an object)
+        for i, object_id in enumerate(ids):
+            if self._objects[object_id].first_seen >= young_after \
+                    and (object_id not in primary or observations[i].area > observations[primary[object_id]].area):
+                primary[object_id] = i
+        young = sorted(primary.values())
         if not young:
             return ids
         pairs: list[tuple[float, int, int]] = []
@@ -557,7 +642,14 @@ class Tracker:
                 continue
             owner = [o.id for o in older for _ in o.appearances]
             where = np.stack([a.centroid for a in apps])
-            near = np.linalg.norm(where - np.asarray(observations[i].centroid_m), axis=1) <= p.reidentify_m
+            centre = np.asarray(observations[i].centroid_m)
+            near = np.linalg.norm(where - centre, axis=1) <= p.reidentify_m
+            if p.reidentify_motion:
+                # or near where the appearance would be now, had its object kept going
+                motion = {o.id: o.velocity() for o in older}
+                lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
+                v_m = np.array([motion[k] if motion[k] is not None else (0.0, 0.0, 0.0) for k in owner])
+                near |= np.linalg.norm(where + v_m * lead[:, None] - centre, axis=1) <= p.reidentify_m
             box = np.asarray(observations[i].bbox, dtype=np.float64)
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
@@ -575,11 +667,63 @@ class Tracker:
                 continue
             if p.reacquire and old_id == self.target and not self._views:
                 continue  # nothing folds into the target's track before the target was once seen whole
-            self._fold(self._objects[ids[i]], self._objects[old_id])
-            ids[i] = old_id
+            young_id = ids[i]
+            self._fold(self._objects[young_id], self._objects[old_id])
+            ids = [old_id if object_id == young_id else object_id for object_id in ids]
             done_obs.add(i)
             done_old.add(old_id)
         return ids
+
+    def _absorb(self, observations: Sequence[Observation], ids: list[int], previous: int) -> list[int]:
+        """Pieces joined again: objects seen in the previous frame, unseen in this one, whose last box
+        lies mostly (``ABSORB_SHARE``) inside a cluster's box at its depth (``STACKED_M``), and that
+        were never seen beside that cluster's object for longer than ``reidentify_overlap_s``, were
+        pieces of the thing that cluster shows whole again. They are one identity: the oldest of them
+        (and the cluster's own object) keeps its id, and the cluster takes it; the others end."""
+        p = self.params
+        seen_now = set(ids)
+        overlap = p.reidentify_overlap_s * TICKS_PER_S
+        gone = [o for o in self._objects.values() if o.id not in seen_now and o.last_seen == previous and o.appearances]
+        if not gone:
+            return ids
+        for i, obs in enumerate(observations):
+            own = self._objects.get(ids[i])
+            if own is None:
+                continue
+            x0, y0, x1, y1 = obs.bbox
+            pieces = []
+            for o in gone:
+                if o.id not in self._objects:
+                    continue
+                last = o.appearances[-1]
+                bx0, by0, bx1, by1 = last.bbox
+                inside = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0)
+                if inside >= ABSORB_SHARE * max((bx1 - bx0) * (by1 - by0), 1) \
+                        and abs(last.centroid[2] - obs.centroid_m[2]) <= STACKED_M \
+                        and own.beside.get(o.id, 0) <= overlap and not (o.apart and own.id == self.target):
+                    pieces.append(o)
+            if not pieces:
+                continue
+            keeper = min([own, *pieces], key=lambda o: o.first_seen)
+            for o in [own, *pieces]:
+                if o is keeper:
+                    continue
+                if o is own:
+                    self._fold(own, keeper)  # the cluster's object was the newer piece: the keeper goes on
+                else:
+                    self._drop(o, keeper)
+            ids = [keeper.id if object_id == own.id else object_id for object_id in ids]
+            self.absorbed += len(pieces)
+        return ids
+
+    def _drop(self, piece: _Object, keeper: _Object) -> None:
+        """``piece`` was a part of ``keeper``: it ends, what it was is the keeper's."""
+        del self._objects[piece.id]
+        for other in self._objects.values():
+            other.beside.pop(piece.id, None)
+        if self.target == piece.id:
+            self.target = keeper.id
+        log.debug("track %d absorbed into %d", piece.id, keeper.id)
 
     def _fold(self, young: _Object, old: _Object) -> None:
         seen, last_seen = old.seen, old.last_seen
@@ -601,14 +745,24 @@ class Tracker:
 
     # --- output ------------------------------------------------------------------------------------
     def _publish(self, observations: list[Observation], ids: list[int], now: int) -> FrameTracks:
+        """One track per object: the box around its clusters (pieces of one thing share it) and the
+        mean of their points (their centroids weighted by area)."""
         tracks = []
         position = None
-        for obs, object_id in zip(observations, ids):
+        for object_id in dict.fromkeys(ids):
             obj = self._objects[object_id]
-            tracks.append({"id": object_id, "bbox": list(obs.bbox), "position_m": list(obs.centroid_m),
+            mine = [o for o, i in zip(observations, ids) if i == object_id]
+            box = [min(o.bbox[0] for o in mine), min(o.bbox[1] for o in mine),
+                   max(o.bbox[2] for o in mine), max(o.bbox[3] for o in mine)]
+            if len(mine) == 1:
+                where = tuple(mine[0].centroid_m)
+            else:
+                weights = np.array([max(o.area, 1) for o in mine], dtype=np.float64)
+                where = tuple(float(c) for c in np.average([o.centroid_m for o in mine], axis=0, weights=weights))
+            tracks.append({"id": object_id, "bbox": box, "position_m": list(where),
                            "age_s": round((now - obj.first_seen) / TICKS_PER_S, 3), "seen": obj.seen})
             if object_id == self.target:
-                position = obs.centroid_m
+                position = where
         frame = FrameTracks(now, observations, ids, self.target, position, tracks)
         self._last = frame
         return frame
@@ -687,6 +841,43 @@ class Tracker:
                 if inside < 0.5 * max((bx1 - bx0) * (by1 - by0), 1) \
                         and (inside == 0 or abs(obs.centroid_m[2] - target.centroid_m[2]) > STACKED_M):
                     obj.apart = True
+
+
+def _stacked(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: clusters stacked one above the other at one depth (within ``STACKED_M``), sharing at least
+    half the narrower one's width and overlapping by at most a quarter of the shorter one's height —
+    a head above a body, legs below a torso an occluder cut off."""
+    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
+    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
+    down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+    width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    return (across >= 0.5 * np.minimum(width[:, None], width[None, :])) \
+        & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
+        & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
+
+
+def _split(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: clusters at one depth (within ``STACKED_M``) on either side of a nearer cluster (by more
+    than ``STACKED_M``) that covers the gap between them and overlaps both vertically — the two
+    sides of something a passer in front of it cuts in two."""
+    n = len(observations)
+    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
+    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    x0, y0, x1, y1 = boxes.T
+    left = x1[:, None]  # the gap between i's right side and j's left side (i left of j)
+    right = x0[None, :]
+    in_gap = (x0[:, None, None] <= left[None] + SPLIT_SLACK_PX) & (x1[:, None, None] >= right[None] - SPLIT_SLACK_PX)  # k, i, j
+    rows = np.minimum(y1[:, None], y1[None, :]) - np.maximum(y0[:, None], y0[None, :]) > 0  # k × i vertical overlap
+    nearer = depth[:, None, None] < np.minimum(depth[:, None], depth[None, :])[None] - STACKED_M
+    hides = in_gap & rows[:, :, None] & rows[:, None, :] & nearer
+    pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
+    split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
+    return split | split.T
+
+
+def _at_side(bbox: Any, p: TrackingParams) -> bool:
+    return bbox[0] <= 1 or bbox[2] >= p.width - 1
 
 
 def _at_border(bbox: Any, p: TrackingParams) -> bool:
