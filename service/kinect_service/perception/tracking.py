@@ -84,6 +84,9 @@ ABSORB_SHARE = 0.8
 SPLIT_SLACK_PX = 4
 #: pieces entering at a side border: their depths agree within this share of the depth
 ENTERING_DEPTH_SHARE = 0.04
+#: pieces sharing an object may be stacked with only this share of the narrower one's width in common
+#: (a leg a stride puts beside the body above it)
+SHARE_ACROSS = 0.25
 
 
 class SelectionError(LookupError):
@@ -428,7 +431,7 @@ class Tracker:
         result: list[int | None] = [None] * n
         choice = [best(i, taken) for i in range(n)]
         share = self.params.share_pieces
-        pieces = _stacked(observations) | _split(observations) if share else np.zeros((n, n), dtype=bool)
+        pieces = _stacked(observations, SHARE_ACROSS) | _split(observations) if share else np.zeros((n, n), dtype=bool)
         open_ = set(range(n))
         while True:
             pending = [i for i in open_ if choice[i][0] is not None]
@@ -843,7 +846,7 @@ class Tracker:
                     obj.apart = True
 
 
-def _stacked(observations: Sequence[Observation]) -> np.ndarray:
+def _stacked(observations: Sequence[Observation], across_share: float = 0.5) -> np.ndarray:
     """N×N: clusters stacked one above the other at one depth (within ``STACKED_M``), sharing at least
     half the narrower one's width and overlapping by at most a quarter of the shorter one's height —
     a head above a body, legs below a torso an occluder cut off."""
@@ -852,7 +855,7 @@ def _stacked(observations: Sequence[Observation]) -> np.ndarray:
     across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
     down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-    return (across >= 0.5 * np.minimum(width[:, None], width[None, :])) \
+    return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
         & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
         & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
 
