@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from kinect_service.perception import tracking
 from kinect_service.perception.clusters import MASK_SIZE
 from kinect_service.perception.hausdorff import d22
 from kinect_service.perception.payload import Observation
@@ -176,6 +177,24 @@ def test_pieces_are_not_absorbed_by_a_cluster_at_another_depth():
     # the small thing vanishes behind a large one 1 m in front of it: it is not a part of it
     ids = tracker.update([obs((180, 100, 330, 420), 2.0)], T0 + 5 * FRAME).ids
     assert ids != [first] and first in tracker.live_tracks()
+
+
+def test_a_whole_coming_back_beside_the_piece_left_of_it_takes_its_id(monkeypatch):
+    def run() -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, absorb_pieces=False))
+        first = _walk_in(tracker, (200, 100, 300, 400), frames=10)
+        piece = obs((250, 250, 300, 400))  # an occluder hides all but its lower right part
+        t = T0 + 10 * FRAME
+        for k in range(5):
+            assert tracker.update([piece], t + k * FRAME).ids == [first]
+        # the rest of it comes back beside what is left of the piece: a new cluster, far larger
+        ids = tracker.update([obs((180, 100, 250, 400)), obs((250, 300, 280, 400))], t + 5 * FRAME).ids
+        return first, ids
+    first, ids = run()
+    assert ids == [first, first]
+    monkeypatch.setattr(tracking, "ON_PIECE", 0.0)  # only objects unseen in the frame
+    first, ids = run()
+    assert ids[1] == first and ids[0] != first
 
 
 def test_reidentification_looks_where_an_occluded_object_walked_on_to():
@@ -594,7 +613,12 @@ def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False, moved: in
     return person, last, tracker
 
 
-def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on():
+def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on(monkeypatch):
+    # the body coming back beside the legs that kept the track is folded into it (ON_PIECE)...
+    person, last, tracker = _target_shrinks_to_its_legs(True)
+    assert last == [person, person] and tracker.target == person and tracker.reacquired == 0
+    # ...but when re-identification cannot tell, re-acquisition finds the body's new track
+    monkeypatch.setattr(tracking, "ON_PIECE", 0.0)
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last[0] == person and last[1] != person  # the legs keep the old track; the body has a new one
     assert tracker.target == last[1] and tracker.reacquired == 1
@@ -606,7 +630,8 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on():
     assert last[1] != person and tracker.target == last[1]
 
 
-def test_the_target_is_never_reacquired_on_someone_seen_beside_it():
+def test_the_target_is_never_reacquired_on_someone_seen_beside_it(monkeypatch):
+    monkeypatch.setattr(tracking, "ON_PIECE", 0.0)  # re-identification out of the way: re-acquisition alone
     person, last, tracker = _target_shrinks_to_its_legs(True, beside=True)
     assert last[0] == person and last[1] != person
     assert tracker.target == person and tracker.reacquired == 0

@@ -87,6 +87,10 @@ ENTERING_DEPTH_SHARE = 0.04
 #: pieces sharing an object may be stacked with only this share of the narrower one's width in common
 #: (a leg a stride puts beside the body above it)
 SHARE_ACROSS = 0.25
+#: re-identification: an older object seen in the frame only on a piece under this share of a new
+#: object's cluster (by area), and once at least ONCE_SIZE times that cluster's size, may take it in
+ON_PIECE = 0.3
+ONCE_SIZE = 0.7
 
 
 class SelectionError(LookupError):
@@ -631,6 +635,9 @@ class Tracker:
         young = sorted(primary.values())
         if not young:
             return ids
+        largest_now: dict[int, int] = {}
+        for obs, object_id in zip(observations, ids):
+            largest_now[object_id] = max(largest_now.get(object_id, 0), obs.area)
         pairs: list[tuple[float, int, int]] = []
         for i in young:
             newcomer = self._objects[ids[i]]
@@ -638,8 +645,12 @@ class Tracker:
             # passer who walked into the target is not the target coming back); pieces of one, seen
             # stacked while an occluder cut it, are not
             overlap = p.reidentify_overlap_s * TICKS_PER_S
-            older = [o for o in self._objects.values() if o.id not in seen_now and o.first_seen < newcomer.first_seen
-                     and newcomer.beside.get(o.id, 0) <= overlap]
+            # (an older object seen now only on a small piece counts too, if it was once about as
+            # large as this cluster: the piece is what is left of it beside the whole it shows again)
+            older = [o for o in self._objects.values()
+                     if (o.id not in seen_now or (largest_now.get(o.id, 0) < ON_PIECE * observations[i].area
+                                                  and _once_as_large(o, observations[i])))
+                     and o.first_seen < newcomer.first_seen and newcomer.beside.get(o.id, 0) <= overlap]
             apps = [a for o in older for a in o.appearances]
             if not apps:
                 continue
@@ -877,6 +888,13 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
+
+
+def _once_as_large(obj: _Object, obs: Observation) -> bool:
+    """Whether one of ``obj``'s kept appearances was at least ``ONCE_SIZE`` times ``obs``'s size
+    (pixels × depth²: the size whatever the distance)."""
+    size = obs.area * obs.centroid_m[2] ** 2
+    return any(a.area * a.centroid[2] ** 2 >= ONCE_SIZE * size for a in obj.appearances)
 
 
 def _at_side(bbox: Any, p: TrackingParams) -> bool:
