@@ -630,6 +630,26 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on(monke
     assert last[1] != person and tracker.target == last[1]
 
 
+def test_reacquisition_reaches_at_most_reacquire_max_m_however_long_the_target_was_away():
+    left, right = (10, 100, 90, 440), (550, 100, 630, 440)  # 2.57 m apart at 2.5 m
+
+    def run(**params) -> tuple[int, int, Tracker]:
+        tracker = Tracker(TrackingParams(**params))
+        t = T0
+        for k in range(20):
+            person = tracker.update([obs(left, 2.5, ellipse_mask())], t).ids[0]
+            if k == 10:
+                tracker.select_track(person)
+            t += FRAME
+        t += 4 * TICKS_PER_S  # out of view for 4 s: the reach would be 0.5 + 1.5 · 4 = 6.5 m
+        comer = tracker.update([obs(right, 2.5, ellipse_mask())], t).ids[0]  # someone just like them
+        return person, comer, tracker
+    person, comer, tracker = run()
+    assert comer != person and tracker.target == person and tracker.reacquired == 0
+    person, comer, tracker = run(reacquire_max_m=10.0)
+    assert tracker.target == comer != person and tracker.reacquired == 1
+
+
 def test_the_target_is_never_reacquired_on_someone_seen_beside_it(monkeypatch):
     monkeypatch.setattr(tracking, "ON_PIECE", 0.0)  # re-identification out of the way: re-acquisition alone
     person, last, tracker = _target_shrinks_to_its_legs(True, beside=True)
