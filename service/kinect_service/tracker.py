@@ -152,7 +152,8 @@ class TrackerService:
             target = self.tracker.target_json()
             self._last_header = header
         self.frames += 1
-        self._tracks.put(encode_json({**header, "tracks": frame.tracks}))
+        # one entry per track (pieces of one thing share a track); cluster_tracks[i] is clusters[i]'s
+        self._tracks.put(encode_json({**header, "tracks": frame.tracks, "cluster_tracks": frame.ids}))
         self._target.put(encode_json({**header, **target}))
 
     def _on_select(self, query: zenoh.Query) -> None:

@@ -197,6 +197,24 @@ def test_a_whole_coming_back_beside_the_piece_left_of_it_takes_its_id(monkeypatc
     assert ids[1] == first and ids[0] != first
 
 
+def test_a_cluster_at_the_border_is_not_taken_for_what_is_left_beside_it():
+    """Someone walking in at the image border past a crate whose box they partly hide: a sliver of
+    the crate is left beside them, and the crate was once about their size. Away from the border
+    the rule takes them for the crate (what it is there for: a person coming back whole beside the
+    sliver that kept their track); at the border, where the cut shape says little, it does not."""
+    def run(dx: int) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, absorb_pieces=False))
+        crate = tracker.update([obs(shifted((0, 300, 60, 400), dx), 3.3)], T0).ids[0]
+        for k in range(1, 10):
+            tracker.update([obs(shifted((0, 300, 60, 400), dx), 3.3)], T0 + k * FRAME)
+        walker, sliver = obs(shifted((0, 200, 40, 400), dx), 3.2), obs(shifted((0, 330, 10, 400), dx), 3.3)
+        return crate, tracker.update([walker, sliver], T0 + 10 * FRAME).ids
+    crate, ids = run(100)
+    assert ids == [crate, crate]
+    crate, ids = run(0)
+    assert ids[1] == crate and ids[0] != crate
+
+
 def test_reidentification_looks_where_an_occluded_object_walked_on_to():
     def run(motion: bool) -> tuple[int, int]:
         tracker = Tracker(TrackingParams(reidentify_motion=motion, share_pieces=False, absorb_pieces=False))

@@ -103,7 +103,7 @@ def target_after(pipe: Pipeline, since: float, want: Callable[[dict], bool], wha
 
 
 def latest_pair(pipe: Pipeline) -> tuple[dict, dict]:
-    """The newest frame seen on both ``clusters`` and ``tracks`` (tracks[i] is clusters[i]'s track)."""
+    """The newest frame seen on both ``clusters`` and ``tracks`` (cluster_tracks[i] is clusters[i]'s track)."""
     def find():
         clusters = {c["seq"]: c for c in pipe.clusters.values()}
         return next(((clusters[t["seq"]], t) for t in reversed(pipe.tracks.values())
@@ -136,8 +136,7 @@ def pick_pixel(clusters: dict, tracks: dict) -> tuple[list[float], int] | None:
         if any(_box_distance(u + 0.5, v + 0.5, o["bbox"]) + _size(o["bbox"]) <= own + 1.0
                for j, o in enumerate(clusters["clusters"]) if j != i):
             continue
-        track = tracks["tracks"][i]
-        assert track["bbox"] == c["bbox"]
+        track = next(t for t in tracks["tracks"] if t["id"] == tracks["cluster_tracks"][i])
         if best is None or track["seen"] > best[2]:
             best = ([u, v], track["id"], track["seen"])
     return None if best is None else (best[0], best[1])
@@ -170,18 +169,22 @@ def test_tracks_carry_ids_in_frame_order(pipeline):
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # reordered by seq, one message per frame
     clusters = {c["seq"]: c for c in pipeline.clusters.values()}
     for t in tracks:
-        assert set(t) == HEADER_KEYS | {"tracks"} and t["v"] == 1
+        assert set(t) == HEADER_KEYS | {"tracks", "cluster_tracks"} and t["v"] == 1
         ids = [x["id"] for x in t["tracks"]]
-        assert len(set(ids)) == len(ids)
+        assert len(set(ids)) == len(ids)  # one entry per track
+        assert set(t["cluster_tracks"]) == set(ids)
         for x in t["tracks"]:
             assert set(x) == TRACK_KEYS
             assert isinstance(x["id"], int) and not isinstance(x["id"], bool)
             assert isinstance(x["seen"], int) and x["seen"] >= 1 and x["age_s"] >= 0
             assert len(x["position_m"]) == 3
-        if t["seq"] in clusters:  # a track per cluster, in the clusters' order
+        if t["seq"] in clusters:  # each cluster's track, in the clusters' order; a track's box holds its clusters
             c = clusters[t["seq"]]
-            assert t["timestamp"] == c["timestamp"]
-            assert [x["bbox"] for x in t["tracks"]] == [k["bbox"] for k in c["clusters"]]
+            assert t["timestamp"] == c["timestamp"] and len(t["cluster_tracks"]) == len(c["clusters"])
+            for x in t["tracks"]:
+                mine = [k["bbox"] for k, i in zip(c["clusters"], t["cluster_tracks"]) if i == x["id"]]
+                assert x["bbox"] == [min(b[0] for b in mine), min(b[1] for b in mine),
+                                     max(b[2] for b in mine), max(b[3] for b in mine)]
     # the same objects keep their ids from frame to frame
     assert max(x["seen"] for t in tracks for x in t["tracks"]) >= 10
     for t in pipeline.target.values():

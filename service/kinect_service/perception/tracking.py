@@ -89,6 +89,7 @@ ENTERING_DEPTH_SHARE = 0.04
 SHARE_ACROSS = 0.25
 #: re-identification: an older object seen in the frame only on a piece under this share of a new
 #: object's cluster (by area), and once at least ONCE_SIZE times that cluster's size, may take it in
+#: (not a cluster at the image border: cut by it, its shape says too little)
 ON_PIECE = 0.3
 ONCE_SIZE = 0.7
 
@@ -646,10 +647,12 @@ class Tracker:
             # stacked while an occluder cut it, are not
             overlap = p.reidentify_overlap_s * TICKS_PER_S
             # (an older object seen now only on a small piece counts too, if it was once about as
-            # large as this cluster: the piece is what is left of it beside the whole it shows again)
+            # large as this cluster: the piece is what is left of it beside the whole it shows again;
+            # not for a cluster at the border, where a person walking in past a crate matches the crate)
             older = [o for o in self._objects.values()
                      if (o.id not in seen_now or (largest_now.get(o.id, 0) < ON_PIECE * observations[i].area
-                                                  and _once_as_large(o, observations[i])))
+                                                  and _once_as_large(o, observations[i])
+                                                  and not _at_border(observations[i].bbox, p)))
                      and o.first_seen < newcomer.first_seen and newcomer.beside.get(o.id, 0) <= overlap]
             apps = [a for o in older for a in o.appearances]
             if not apps:

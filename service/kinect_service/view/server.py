@@ -63,6 +63,7 @@ class _Sources:
         self.frames: dict[str, tuple[bytes, int]] = {}  # stream -> (encoded frame, arrival count)
         self.clusters: OrderedDict[int, list[dict]] = OrderedDict()
         self.tracks: OrderedDict[int, list[dict]] = OrderedDict()
+        self.cluster_tracks: OrderedDict[int, list[int]] = OrderedDict()  # seq -> each cluster's track id
         self.target: dict[str, Any] | None = None
         self.status: dict[str, Any] | None = None
         self.workers: dict[str, dict[str, Any]] = {}
@@ -82,7 +83,7 @@ class _Sources:
                 return clusters, table[at], at
         return _at_or_before(self.clusters, seq) or [], None, None
 
-    def remember(self, table: OrderedDict[int, list[dict]], seq: int, items: list[dict]) -> None:
+    def remember(self, table: OrderedDict[int, Any], seq: int, items: list[Any]) -> None:
         table[seq] = items
         while len(table) > RECENT:
             table.popitem(last=False)
@@ -148,6 +149,8 @@ class Viewer:
         r = json.loads(sample.payload.to_bytes())
         with self.sources.lock:
             self.sources.remember(self.sources.tracks, int(r.get("seq", -1)), r.get("tracks", []))
+            if isinstance(r.get("cluster_tracks"), list):
+                self.sources.remember(self.sources.cluster_tracks, int(r.get("seq", -1)), r["cluster_tracks"])
 
     def _on_target(self, sample: zenoh.Sample) -> None:
         with self.sources.lock:
@@ -263,9 +266,10 @@ class Viewer:
         with self.sources.lock:
             # exactly the overlay that was drawn when the page says which it was; else judged by seq
             if overlay_seq is not None and overlay_seq in self.sources.tracks and overlay_seq in self.sources.clusters:
-                clusters, tracks = self.sources.clusters[overlay_seq], self.sources.tracks[overlay_seq]
+                clusters, tracks, at = self.sources.clusters[overlay_seq], self.sources.tracks[overlay_seq], overlay_seq
             else:
-                clusters, tracks, _ = self.sources.overlay_at(seq)
+                clusters, tracks, at = self.sources.overlay_at(seq)
+            per_cluster = self.sources.cluster_tracks.get(at) if at is not None else None
         image_area = 640 * 480
         best, best_area = None, math.inf
         for i, cluster in enumerate(clusters):
@@ -279,7 +283,9 @@ class Viewer:
                 best, best_area = i, area
         if best is None:
             return {"none": True}
-        if tracks is not None and len(tracks) == len(clusters):  # tracks[i] is the track of clusters[i]
+        if per_cluster is not None and len(per_cluster) == len(clusters):  # the track of each cluster
+            return {"track": per_cluster[best]}
+        if tracks is not None and len(tracks) == len(clusters):  # older trackers: tracks[i] is clusters[i]'s
             return {"track": tracks[best]["id"]}
         return {"pixel": [int(u), int(v)]}
 
