@@ -184,6 +184,22 @@ def _contingency(detection: Detection, labels: np.ndarray) -> np.ndarray:
     return joint.reshape(n + 1, columns)
 
 
+def _selection_pixel(pixel: tuple[float, float], labels: np.ndarray, target_id: int) -> tuple[float, float]:
+    """Where the evaluation clicks to select the target: the pixel of its 3-D centroid, unless that
+    pixel shows something else (a person coming into the image shows an arm and a foot, and the
+    centroid of those falls on the crate behind), then the target's own pixel nearest to it."""
+    u, v = pixel
+    h, w = labels.shape
+    col, row = min(max(int(u), 0), w - 1), min(max(int(v), 0), h - 1)
+    if labels[row, col] == target_id:
+        return u, v
+    rows, cols = np.nonzero(labels == target_id)
+    if rows.size == 0:
+        return u, v
+    k = int(np.argmin((cols + 0.5 - u) ** 2 + (rows + 0.5 - v) ** 2))
+    return float(cols[k]), float(rows[k])
+
+
 def _project(point: Any, k: Intrinsics) -> tuple[float, float]:
     x, y, z = point
     return k.fx * x / z + k.cx, k.fy * y / z + k.cy
@@ -233,7 +249,7 @@ def _score(cap: Any, detection: DetectionParams | None, tracking: TrackingParams
             target_id = target.id
         visible = {o.id: o for o in people if o.pixels >= VISIBLE_PIXELS}
         if not selected and target_id in visible and visible[target_id].centroid_m is not None:
-            u, v = _project(visible[target_id].centroid_m, intrinsics)
+            u, v = _selection_pixel(_project(visible[target_id].centroid_m, intrinsics), truth.labels, target_id)
             tracker.select_pixel(u, v)
             selected = True
             update = tracker.current()  # the same frame, now with the target known

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import cv2
+import numpy as np
 import pytest
 
 from kinect_service.eval import REPORT_KEYS
@@ -91,3 +92,14 @@ def test_eval_clusters_writes_an_overlay_per_real_frame(tmp_path):
         assert len(written) == 1, (dataset, [p.name for p in pngs])
         image = cv2.imread(str(written[0]))
         assert image is not None and image.shape == (*shape, 3), (written[0].name, image.shape)
+
+
+def test_the_evaluation_clicks_on_the_target_itself():
+    from kinect_service.eval import _selection_pixel
+    labels = np.zeros((480, 640), np.int32)
+    labels[100:200, 0:20] = 3  # an arm coming in at the border
+    labels[400:440, 0:30] = 3  # a foot
+    labels[250:350, 0:80] = 7  # the crate between them, where the centroid of arm and foot falls
+    assert _selection_pixel((25.0, 300.0), labels, 3) == (24.0, 400.0)  # the nearest of its own pixels (the foot)
+    assert _selection_pixel((10.5, 150.5), labels, 3) == (10.5, 150.5)  # on the target: as it is
+    assert _selection_pixel((10.0, 150.0), labels, 9) == (10.0, 150.0)  # no such pixel: as it is

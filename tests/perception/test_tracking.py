@@ -528,6 +528,23 @@ def test_the_target_does_not_follow_a_covering_cluster_a_metre_nearer():
     assert tracker.target_json() == {"track": head_id, "position_m": None}
 
 
+def test_inheritance_compares_depths_not_centroids():
+    """A selection on what shows of a person walking in (their feet) merged with the crate they pass:
+    the whole person who then covers it, 0.35 m nearer, is followed, although the centroids of the
+    low piece and of the whole body are 0.9 m apart."""
+    tracker = Tracker()
+    low = (300, 350, 340, 400)
+    t = T0
+    for _ in range(5):
+        picked = tracker.update([obs(low, 3.3)], t).ids[0]
+        t += FRAME
+    tracker.select_track(picked)
+    whole = obs((290, 100, 350, 400), 2.95, ellipse_mask())
+    frame = tracker.update([whole], t)
+    assert math.dist(whole.centroid_m, obs(low, 3.3).centroid_m) > 0.5 + 2.0 * FRAME / TICKS_PER_S
+    assert frame.target == frame.ids[0] != picked and tracker.inherited == 1
+
+
 # --- parameters -------------------------------------------------------------------------------------
 def test_tracking_params_from_mapping_refuses_unknown_keys():
     with pytest.raises(ValueError, match="tau"):
@@ -607,7 +624,9 @@ def _target_shrinks_to_its_legs(reacquire: bool, beside: bool = False, moved: in
     back on a track of its own; with ``beside``, it is another person, seen next to the target
     (outside its box) from the start, who walked over. Returns the target's first track id, the
     last frame's ids and the tracker."""
-    tracker = Tracker(TrackingParams(reacquire=reacquire))
+    # (no inheritance: the whole body covering the legs soon after the selection would be followed
+    # that way; re-acquisition is what is under test)
+    tracker = Tracker(TrackingParams(reacquire=reacquire, inherit_target=False))
     other = (100, 100, 180, 440)
     t = T0
     for k in range(20):

@@ -511,7 +511,7 @@ class Tracker:
             box_area = (bx1 - bx0) * (by1 - by0)
             if box_area > INHERIT_MAX_GROWTH * area or box_area > INHERIT_MAX_SHARE * p.width * p.height:
                 continue  # a wall or the floor behind the target, not the rest of it
-            if cover >= best_cover and obs.area >= needed and math.dist(obs.centroid_m, last.centroid) <= reach:
+            if cover >= best_cover and obs.area >= needed and abs(obs.centroid_m[2] - last.centroid[2]) <= reach:
                 best, best_cover = object_id, cover
         if best is not None:
             log.debug("target %d continues as track %d", self.target, best)
