@@ -51,8 +51,15 @@ def test_frames_arrive_as_sent_and_three_workers_share_them_with_none_lost():
         start = time.monotonic()
         work_before = statuses.values()[-1]["work"]
         time.sleep(8.0)
-        work_after = statuses.values()[-1]["work"]
         steady = results.values(since=start)
+        end = time.monotonic()
+        # the count of unclaimed frames from a status published after the window (status comes once
+        # a second: the one before the window's end would miss frames unclaimed in its last second)
+        deadline = end + 5.0
+        while not statuses.values(since=end) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert statuses.values(since=end), "no status after the window"
+        work_after = statuses.values(since=end)[0]["work"]
         by_seq = collections.defaultdict(list)
         for r in steady:
             by_seq[r["seq"]].append(r["worker"])
