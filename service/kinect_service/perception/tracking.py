@@ -142,7 +142,7 @@ class TrackingParams:
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
         inherit_target: beyond the paper: when a larger cluster covers the target's box (≥ 60 %)
-            at its depth (within the 3-D gate), the target follows that cluster's track: a fragment
+            at its depth (depths within the 3-D gate's radius), the target follows that cluster's track: a fragment
             the user clicked, grown into (or lying on) the whole person. Only for ``inherit_s``
             seconds after a selection: later, a cluster covering the target is someone walking
             into them, not the rest of them.
@@ -485,7 +485,7 @@ class Tracker:
 
     def _inherit_target(self, observations: Sequence[Observation], ids: list[int], now: int) -> None:
         """Follow the whole when the target is a part: when one cluster of another track covers
-        ≥ 60 % of the target's box at its depth (within the 3-D gate) and is larger than it — larger
+        ≥ 60 % of the target's box at its depth (depths within the 3-D gate's radius) and is larger than it — larger
         than its last appearance when the target went unseen in this frame, at least twice its area
         when the target was seen — the target becomes that cluster's track (a fragment the user
         picked, grown into, or lying on, the whole person). Clusters whose box is more than
