@@ -35,13 +35,12 @@ from .constants import (
     LIBUSB_ERROR_NOT_FOUND,
     TRANSFER_NO_DEVICE,
 )
-from .isolib import IDLE, QUEUED, CallerClock, EventContext, Transfer, as_address, handle_events
+from .isolib import IDLE, QUEUED, EventContext, LibusbTable, Transfer
 from .link import Buffer, Link, LinkClosed, Ref
 from .server import _FORWARDED, SCHEME
 
 __all__ = ["EmulatorClient"]
 
-_CALLBACK = ctypes.CFUNCTYPE(None, ctypes.c_void_p)
 CALL_TIMEOUT_S = 10.0  # a call the server has not answered in this long (plus the call's own timeout) fails
 
 
@@ -145,77 +144,31 @@ class _Session:
             self._reader.join(5.0)
 
 
-class RemoteIsoLib:
+class RemoteIsoLib(LibusbTable):
     """libusb's asynchronous calls, carried out by the server's emulator (usb-seam.md §2)."""
 
     def __init__(self, client: EmulatorClient) -> None:
+        super().__init__(EventContext())
         self._client = client
-        self.ctx = EventContext()
-        self._transfers: dict[int, Transfer] = {}
-        self._lock = threading.Lock()
-        self._callbacks: dict[int, Any] = {}
-        self._event_lock = threading.RLock()
-        self.clock = CallerClock()
-        clocked = self.clock.clocked
-        lib = self
 
-        def libusb_alloc_transfer(iso_packets: int) -> int:
-            if not isinstance(iso_packets, int) or iso_packets < 0:
-                return 0
-            transfer = Transfer(iso_packets)
-            with lib._lock:
-                lib._transfers[transfer.addr] = transfer
-            return transfer.addr
+    def _freed(self, addr: int) -> None:
+        session = self._client._session
+        if session is not None:
+            session.notify("free", addr)
 
-        def libusb_free_transfer(transfer: Any) -> None:
-            addr = as_address(transfer)
-            with lib._lock:
-                found = lib._transfers.pop(addr, None)
-            session = client._session
-            if found is not None and session is not None:
-                session.notify("free", addr)
-
-        @clocked
-        def libusb_submit_transfer(transfer: Any) -> int:
-            return lib._submit(as_address(transfer))
-
-        def libusb_cancel_transfer(transfer: Any) -> int:
-            t = lib._lookup(as_address(transfer))
-            if t is None or t.state == IDLE:
-                return LIBUSB_ERROR_NOT_FOUND
-            session = client._session
-            if session is None:
-                return LIBUSB_ERROR_NOT_FOUND  # the link is gone: it completes (NO_DEVICE) on its own
-            try:
-                return int(session.request("cancel", t.addr)[1])
-            except LinkClosed:
-                return LIBUSB_ERROR_NOT_FOUND
-
-        @clocked
-        def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
-            return handle_events(lib.ctx, lib._event_lock, tv, completed, lib._run_callback)
-
-        def libusb_interrupt_event_handler(ctx: Any) -> None:
-            lib.ctx.interrupt()
-
-        self.libusb_alloc_transfer = libusb_alloc_transfer
-        self.libusb_free_transfer = libusb_free_transfer
-        self.libusb_submit_transfer = libusb_submit_transfer
-        self.libusb_cancel_transfer = libusb_cancel_transfer
-        self.libusb_handle_events_timeout_completed = libusb_handle_events_timeout_completed
-        self.libusb_interrupt_event_handler = libusb_interrupt_event_handler
-
-    def caller_cpu_seconds(self) -> float:
-        """Thread CPU these calls used on the driver's threads, the callbacks they ran excluded (on a
-        real Kinect: libusb's and the kernel's work)."""
-        return self.clock.seconds
-
-    def _lookup(self, addr: int) -> Transfer | None:
-        with self._lock:
-            return self._transfers.get(addr)
+    def _cancel(self, t: Transfer) -> int:
+        if t.state == IDLE:
+            return LIBUSB_ERROR_NOT_FOUND
+        session = self._client._session
+        if session is None:
+            return LIBUSB_ERROR_NOT_FOUND  # the link is gone: it completes (NO_DEVICE) on its own
+        try:
+            return int(session.request("cancel", t.addr)[1])
+        except LinkClosed:
+            return LIBUSB_ERROR_NOT_FOUND
 
     def _submit(self, addr: int) -> int:
-        t = self._lookup(addr)
+        t = self.lookup(addr)
         if t is None:
             return LIBUSB_ERROR_INVALID_PARAM
         s = t.struct
@@ -243,7 +196,7 @@ class RemoteIsoLib:
     def done(self, message: tuple, payload: bytearray) -> None:
         """A completion from the server (on the link's reader thread)."""
         _, addr, status, n, desc = message
-        t = self._lookup(addr)
+        t = self.lookup(addr)
         if t is None or t.state != QUEUED:
             return
         s = t.struct
@@ -269,13 +222,7 @@ class RemoteIsoLib:
         s.actual_length = int(t.desc[: t.n, 1].sum())
         with self._lock:
             t.state = IDLE
-        address = s.callback
-        if not address:
-            return
-        fn = self._callbacks.get(address)
-        if fn is None:
-            fn = self._callbacks[address] = _CALLBACK(address)
-        self.clock.outside(fn, t.addr)  # the driver's own work
+        self._call_back(t)
 
 
 class RemoteDevice:

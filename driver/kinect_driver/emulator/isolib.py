@@ -233,19 +233,16 @@ def handle_events(ctx: EventContext, event_lock: threading.RLock, tv: Any, compl
 Resolver = Callable[[Transfer], tuple[int, Any, int]]
 
 
-class IsoLib:
-    """The ``iso_lib`` table: plain functions named and behaving as libusb's (usb-seam.md §2).
+class LibusbTable:
+    """libusb's six asynchronous calls as plain functions named and behaving as libusb's
+    (usb-seam.md §2), over transfers laid out as libusb's in this process's memory. Entries are plain
+    functions, so a caller may set ``argtypes``/``restype`` on them as on a CDLL without effect.
+    Callbacks run on the thread that handles events, in completion order. A subclass says what
+    submitting (``_submit``), cancelling (``_cancel``), freeing (``_freed``) and completing
+    (``_run_callback``) mean."""
 
-    ``resolve(transfer)`` (given by the backend) checks the handle and endpoint of a transfer being
-    submitted and returns ``(0, wire, max packet size)`` or ``(libusb error, None, 0)``. Entries are plain functions, so
-    a caller may set ``argtypes``/``restype`` on them as on a CDLL without effect.
-    """
-
-    def __init__(self, ctx: EventContext, resolve: Resolver, controller: HostController | None = None) -> None:
+    def __init__(self, ctx: EventContext) -> None:
         self.ctx = ctx
-        self._resolve = resolve
-        self.controller = controller if controller is not None else HostController()
-        self._in_flight: dict[int, int] = {}  # endpoint -> transfers queued (its bandwidth is held while > 0)
         self._transfers: dict[int, Transfer] = {}
         self._lock = threading.Lock()
         self._callbacks: dict[int, Any] = {}
@@ -262,8 +259,11 @@ class IsoLib:
             return transfer.addr
 
         def libusb_free_transfer(transfer: Any) -> None:
+            addr = as_address(transfer)
             with self._lock:
-                self._transfers.pop(as_address(transfer), None)
+                found = self._transfers.pop(addr, None)
+            if found is not None:
+                self._freed(addr)
 
         @clocked
         def libusb_submit_transfer(transfer: Any) -> int:
@@ -271,9 +271,7 @@ class IsoLib:
 
         def libusb_cancel_transfer(transfer: Any) -> int:
             t = self.lookup(as_address(transfer))
-            if t is None or t.wire is None:
-                return LIBUSB_ERROR_NOT_FOUND
-            return t.wire.cancel(t)
+            return LIBUSB_ERROR_NOT_FOUND if t is None else self._cancel(t)
 
         @clocked
         def libusb_handle_events_timeout_completed(ctx: Any, tv: Any, completed: Any) -> int:
@@ -297,6 +295,45 @@ class IsoLib:
     def lookup(self, addr: int) -> Transfer | None:
         with self._lock:
             return self._transfers.get(addr)
+
+    def _submit(self, addr: int) -> int:
+        raise NotImplementedError
+
+    def _cancel(self, t: Transfer) -> int:
+        raise NotImplementedError
+
+    def _freed(self, addr: int) -> None:
+        """A transfer was freed (nothing to do by default)."""
+
+    def _run_callback(self, t: Transfer, status: int) -> None:
+        raise NotImplementedError
+
+    def _call_back(self, t: Transfer) -> None:
+        """Run the transfer's callback, if it has one; its time is the driver's own work."""
+        address = t.struct.callback
+        if not address:
+            return
+        fn = self._callbacks.get(address)
+        if fn is None:
+            fn = self._callbacks[address] = _CALLBACK(address)
+        self.clock.outside(fn, t.addr)
+
+
+class IsoLib(LibusbTable):
+    """The ``iso_lib`` table of the in-process emulator's backend.
+
+    ``resolve(transfer)`` (given by the backend) checks the handle and endpoint of a transfer being
+    submitted and returns ``(0, wire, max packet size)`` or ``(libusb error, None, 0)``.
+    """
+
+    def __init__(self, ctx: EventContext, resolve: Resolver, controller: HostController | None = None) -> None:
+        super().__init__(ctx)
+        self._resolve = resolve
+        self.controller = controller if controller is not None else HostController()
+        self._in_flight: dict[int, int] = {}  # endpoint -> transfers queued (its bandwidth is held while > 0)
+
+    def _cancel(self, t: Transfer) -> int:
+        return LIBUSB_ERROR_NOT_FOUND if t.wire is None else t.wire.cancel(t)
 
     def _submit(self, addr: int) -> int:
         t = self.lookup(addr)
@@ -348,15 +385,8 @@ class IsoLib:
         t.state = IDLE
         t.cancel_status = None
         self._returned(t.endpoint)
-        address = s.callback
-        if not address:
-            return
-        fn = self._callbacks.get(address)
-        if fn is None:
-            fn = _CALLBACK(address)
-            self._callbacks[address] = fn
-        self.clock.outside(fn, t.addr)  # the driver's callback is the caller's own work
+        self._call_back(t)
 
 
-__all__ = ["FILLING", "IDLE", "QUEUED", "CallerClock", "EventContext", "IsoLib", "IsoPacketDescriptor", "Transfer",
-           "TransferStruct", "as_address", "handle_events"]
+__all__ = ["FILLING", "IDLE", "QUEUED", "CallerClock", "EventContext", "IsoLib", "IsoPacketDescriptor", "LibusbTable",
+           "Transfer", "TransferStruct", "as_address", "handle_events"]
