@@ -329,10 +329,7 @@ class Tracker:
         self._forget(timestamp)
         shapes = [ShapeMask(o.mask) for o in observations]
         owners = self._match(observations, shapes, timestamp)
-        largest: dict[int, int] = {}  # each object's largest cluster: the appearance it keeps
-        for i, owner in enumerate(owners):
-            if owner is not None and (owner not in largest or observations[i].area > observations[largest[owner]].area):
-                largest[owner] = i
+        largest = _largest(observations, owners)  # each object's largest cluster: the appearance it keeps
         ids: list[int] = []
         for i, (obs, shape, owner) in enumerate(zip(observations, shapes, owners)):
             obj = self._objects.get(owner) if owner is not None else None
@@ -497,8 +494,7 @@ class Tracker:
             return
         last = obj.appearances[-1]
         seen = self.target in ids
-        x0, y0, x1, y1 = last.bbox
-        area = max((x1 - x0) * (y1 - y0), 1.0)
+        area = max(_box_area(last.bbox), 1.0)
         age = (now - last.timestamp) / TICKS_PER_S
         reach = (p.gate_m if p.gate_m is not None else 0.5) + p.gate_mps * age
         needed = 2.0 * last.area if seen else last.area
@@ -506,9 +502,8 @@ class Tracker:
         for obs, object_id in zip(observations, ids):
             if object_id == self.target:
                 continue
-            bx0, by0, bx1, by1 = obs.bbox
-            cover = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0) / area
-            box_area = (bx1 - bx0) * (by1 - by0)
+            cover = _common_area(last.bbox, obs.bbox) / area
+            box_area = _box_area(obs.bbox)
             if box_area > INHERIT_MAX_GROWTH * area or box_area > INHERIT_MAX_SHARE * p.width * p.height:
                 continue  # a wall or the floor behind the target, not the rest of it
             if cover >= best_cover and obs.area >= needed and abs(obs.centroid_m[2] - last.centroid[2]) <= reach:
@@ -526,8 +521,7 @@ class Tracker:
         near where the target was last seen whole (see :class:`TrackingParams`)."""
         p = self.params
         views = self._views
-        mine = [i for i, object_id in enumerate(ids) if object_id == self.target]
-        own = max(mine, key=lambda i: observations[i].area) if mine else None
+        own = _largest(observations, ids).get(self.target) if self.target is not None else None
         if not views:
             obj = self._objects.get(self.target) if self.target is not None else None
             if obj is not None:  # a selection: the model starts from the track's own whole views
@@ -628,17 +622,12 @@ class Tracker:
         p = self.params
         young_after = now - p.reidentify_s * TICKS_PER_S
         seen_now = set(ids)
-        primary: dict[int, int] = {}  # each young object's largest cluster (pieces share an object)
-        for i, object_id in enumerate(ids):
-            if self._objects[object_id].first_seen >= young_after \
-                    and (object_id not in primary or observations[i].area > observations[primary[object_id]].area):
-                primary[object_id] = i
-        young = sorted(primary.values())
+        largest = _largest(observations, ids)  # pieces share an object: each object's largest cluster
+        young = sorted(i for object_id, i in largest.items() if self._objects[object_id].first_seen >= young_after)
         if not young:
             return ids
-        largest_now: dict[int, int] = {}
-        for obs, object_id in zip(observations, ids):
-            largest_now[object_id] = max(largest_now.get(object_id, 0), obs.area)
+        largest_now = {object_id: observations[i].area for object_id, i in largest.items()}
+        velocities: dict[int, np.ndarray | None] = {}  # per object, fitted once a frame
         pairs: list[tuple[float, int, int]] = []
         for i in young:
             newcomer = self._objects[ids[i]]
@@ -663,9 +652,11 @@ class Tracker:
             near = np.linalg.norm(where - centre, axis=1) <= p.reidentify_m
             if p.reidentify_motion:
                 # or near where the appearance would be now, had its object kept going
-                motion = {o.id: o.velocity() for o in older}
+                for o in older:
+                    if o.id not in velocities:
+                        velocities[o.id] = o.velocity()
                 lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
-                v_m = np.array([motion[k] if motion[k] is not None else (0.0, 0.0, 0.0) for k in owner])
+                v_m = np.array([velocities[k] if velocities[k] is not None else (0.0, 0.0, 0.0) for k in owner])
                 near |= np.linalg.norm(where + v_m * lead[:, None] - centre, axis=1) <= p.reidentify_m
             box = np.asarray(observations[i].bbox, dtype=np.float64)
             best: dict[int, float] = {}
@@ -707,15 +698,12 @@ class Tracker:
             own = self._objects.get(ids[i])
             if own is None:
                 continue
-            x0, y0, x1, y1 = obs.bbox
             pieces = []
             for o in gone:
                 if o.id not in self._objects:
                     continue
                 last = o.appearances[-1]
-                bx0, by0, bx1, by1 = last.bbox
-                inside = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0)
-                if inside >= ABSORB_SHARE * max((bx1 - bx0) * (by1 - by0), 1) \
+                if _common_area(obs.bbox, last.bbox) >= ABSORB_SHARE * max(_box_area(last.bbox), 1) \
                         and abs(last.centroid[2] - obs.centroid_m[2]) <= STACKED_M \
                         and own.beside.get(o.id, 0) <= overlap and not (o.apart and own.id == self.target):
                     pieces.append(o)
@@ -843,19 +831,18 @@ class Tracker:
             obj.apart = False
         frame = self._last
         if frame is not None and self.target in frame.ids:
-            self._mark_apart(frame.observations[frame.ids.index(self.target)], frame.observations, frame.ids)
+            own = _largest(frame.observations, frame.ids)[self.target]
+            self._mark_apart(frame.observations[own], frame.observations, frame.ids)
 
     def _mark_apart(self, target: Observation, observations: Sequence[Observation], ids: Sequence[int]) -> None:
         """Every other track seen beside the target's cluster: its box mostly outside the target's
         and either clear of it or at another depth (a limb sticking out of the target's box at the
         target's depth is a part of it)."""
-        x0, y0, x1, y1 = target.bbox
         for obs, object_id in zip(observations, ids):
             obj = self._objects.get(object_id)
             if object_id != self.target and obj is not None:
-                bx0, by0, bx1, by1 = obs.bbox
-                inside = max(min(x1, bx1) - max(x0, bx0), 0) * max(min(y1, by1) - max(y0, by0), 0)
-                if inside < 0.5 * max((bx1 - bx0) * (by1 - by0), 1) \
+                inside = _common_area(target.bbox, obs.bbox)
+                if inside < 0.5 * max(_box_area(obs.bbox), 1) \
                         and (inside == 0 or abs(obs.centroid_m[2] - target.centroid_m[2]) > STACKED_M):
                     obj.apart = True
 
@@ -898,6 +885,25 @@ def _once_as_large(obj: _Object, obs: Observation) -> bool:
     (pixels × depth²: the size whatever the distance)."""
     size = obs.area * obs.centroid_m[2] ** 2
     return any(a.area * a.centroid[2] ** 2 >= ONCE_SIZE * size for a in obj.appearances)
+
+
+def _largest(observations: Sequence[Observation], ids: Sequence[int | None]) -> dict[int, int]:
+    """Each object's largest cluster (pieces of one thing share an object): object id → index, the
+    first of equal areas."""
+    largest: dict[int, int] = {}
+    for i, object_id in enumerate(ids):
+        if object_id is not None and (object_id not in largest or observations[i].area > observations[largest[object_id]].area):
+            largest[object_id] = i
+    return largest
+
+
+def _common_area(a: Any, b: Any) -> float:
+    """The area two boxes (x0, y0, x1, y1) have in common, pixels."""
+    return max(min(a[2], b[2]) - max(a[0], b[0]), 0) * max(min(a[3], b[3]) - max(a[1], b[1]), 0)
+
+
+def _box_area(b: Any) -> float:
+    return (b[2] - b[0]) * (b[3] - b[1])
 
 
 def _at_side(bbox: Any, p: TrackingParams) -> bool:
