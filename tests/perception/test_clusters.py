@@ -12,6 +12,8 @@ from kinect_service.perception.clusters import (
     DetectionParams,
     Intrinsics,
     detect,
+    floor_band,
+    horizontal_surfaces,
     mask32,
     propagate_bytes,
 )
@@ -19,7 +21,7 @@ from kinect_service.perception.clusters import (
 CAL = Calibration()
 K = Intrinsics.from_calibration(CAL)
 H, W = 480, 640
-PLAIN = {"floor_deg": None, "merge_m": None, "jump_m": None}  # the paper's pipeline, nothing more
+PLAIN = {"floor_deg": None, "floor_band_m": None, "merge_m": None, "jump_m": None}  # the paper's pipeline, nothing more
 
 
 def wall(z: float = 3.0) -> np.ndarray:
@@ -149,6 +151,63 @@ def test_the_floor_is_background_and_a_box_standing_on_it_one_cluster():
     assert joined is not None and joined.bbox[2] - joined.bbox[0] > 2 * (right - left)
 
 
+def pitched_floor(pitch_deg: float, camera_m: float = 0.9) -> np.ndarray:
+    """Depth of an endless floor seen by a camera ``camera_m`` above it, pitched by ``pitch_deg``
+    (positive up), with a wall at 6 m."""
+    t = np.radians(pitch_deg)
+    v = (np.arange(H, dtype=np.float32)[:, None] - K.cy) / K.fy
+    along_up = -np.cos(t) * v + np.sin(t)  # a ray's component along the vertical, per unit depth
+    with np.errstate(divide="ignore"):
+        floor = np.where(along_up < 0, -camera_m / along_up, np.inf) * np.ones((1, W))
+    return np.minimum(floor, 6.0).astype(np.float32)
+
+
+def test_the_floor_band_parts_two_things_that_touch_only_at_the_floor():
+    # two boxes at 2.5 m with a 20 cm gap, joined by a 3 cm slab on the floor at their depth: a foot
+    # against a cabinet's base. The slab's face is vertical, so the normal test keeps it.
+    f, h = K.fy, 0.9
+    m = floor_scene(box=False)
+    row = lambda height: int(K.cy + (h - height) * f / 2.5)  # noqa: E731 - the image row of a height at 2.5 m
+    col = lambda x: int(K.cx + x * f / 2.5)  # noqa: E731
+    m[row(1.2):row(0.0), col(-0.5):col(-0.1)] = 2.5
+    m[row(1.2):row(0.0), col(0.1):col(0.5)] = 2.5
+    m[row(0.03):row(0.0), col(-0.5):col(0.5)] = 2.5
+    params = {**PLAIN, "floor_deg": 25.0}
+    joined = detect(m, K, DetectionParams(**params))
+    assert cluster_at(joined, col(-0.3), row(0.6)).label == cluster_at(joined, col(0.3), row(0.6)).label
+    parted = detect(m, K, DetectionParams(**{**params, "floor_band_m": 0.05}))
+    left, right = cluster_at(parted, col(-0.3), row(0.6)), cluster_at(parted, col(0.3), row(0.6))
+    assert left is not None and right is not None and left.label != right.label
+    assert left.bbox[2] <= col(-0.1) + 2 and right.bbox[0] >= col(0.1) - 2
+    assert left.bbox[3] >= row(0.06)  # each keeps all but its lowest 5 cm
+
+
+@pytest.mark.parametrize("pitch_deg", [0.0, -12.0, 8.0])
+def test_the_floor_band_follows_the_floor_whatever_the_cameras_pitch(pitch_deg):
+    t = np.radians(pitch_deg)
+    v = (np.arange(H)[:, None] - K.cy) / K.fy
+    m = pitched_floor(pitch_deg)
+    # a post 0.3 m wide standing 4.5 m ahead (its foot in view at every pitch)
+    height_at_post = 0.9 + 4.5 * (-np.cos(t) * v + np.sin(t)) * np.ones((1, W))
+    post = (height_at_post > 0) & (height_at_post < 1.5) & (np.abs(np.arange(W) - K.cx)[None, :] < 0.15 * K.fx / 4.5)
+    m[post] = 4.5
+    height = 0.9 + m * (-np.cos(t) * v + np.sin(t))  # of every point (floor, wall, post), metres
+    band = floor_band(m, horizontal_surfaces(m, K, 25.0), K, 0.05)  # not told the pitch
+    assert band is not None
+    assert band[height < 0.04].all()
+    assert not band[height > 0.06].any()
+    assert band[post & (height < 0.04)].any() and not band[post & (height > 0.06)].any()
+
+
+def test_without_a_floor_there_is_no_band():
+    m = wall(3.0)
+    assert floor_band(m, horizontal_surfaces(m, K, 25.0), K, 0.05) is None
+    m[100:300, 200:400] = 2.0
+    plain = detect(m, K, DetectionParams(**{**PLAIN, "floor_deg": 25.0}))
+    banded = detect(m, K, DetectionParams(**{**PLAIN, "floor_deg": 25.0, "floor_band_m": 0.05}))
+    assert [c.bbox for c in plain.clusters] == [c.bbox for c in banded.clusters]
+
+
 def test_merging_joins_parts_at_nearly_the_same_depth_only():
     m = wall(5.0)
     m[100:300, 200:260] = 2.5
@@ -166,6 +225,7 @@ def test_merging_joins_parts_at_nearly_the_same_depth_only():
     ({"edge_low": 0.1}, "edge_low"), ({"edge_low_m": -1.0}, "edge_low_m"), ({"thicken": 2}, "thicken"),
     ({"edge_low_m": 0.5, "edge_high_m": 0.2}, "edge_low_m"), ({"connectivity": 6}, "connectivity"),
     ({"floor_deg": 95}, "floor_deg"), ({"merge_m": 0}, "merge_m"), ({"min_area": 0}, "min_area"),
+    ({"floor_band_m": 0}, "floor_band_m"), ({"floor_band_m": True}, "floor_band_m"),
 ])
 def test_parameters_are_checked(mapping, field):
     with pytest.raises(ValueError, match=field):

@@ -18,6 +18,10 @@ The pipeline, per frame (all whole-array numpy/OpenCV):
    nor no-reading;
 6. **connected components** with their boxes (OpenCV), and components below ``min_area`` dropped.
 
+Beyond the paper (each switchable in :class:`DetectionParams`): depth-jump edges (``jump_m``),
+horizontal surfaces as background (``floor_deg``), and a band above the floor as background
+(``floor_band_m``, :func:`floor_band`).
+
 Each cluster carries its box ``[x0, y0, x1, y1]`` (x1, y1 exclusive), pixel area, pixel centroid, the
 3-D centroid in metres (mean of its back-projected points; every cluster pixel has a reading by
 construction) and its mask scaled to 32×32 for the tracker's shape comparison.
@@ -39,6 +43,7 @@ __all__ = [
     "DetectionParams",
     "Intrinsics",
     "detect",
+    "floor_band",
     "horizontal_surfaces",
     "mask32",
     "propagate_bytes",
@@ -81,6 +86,10 @@ class DetectionParams:
             vertical (floors, table tops) are background, like no-reading pixels; None = off (the
             paper's pipeline exactly).
         tilt_deg: the camera's pitch (positive up) for the vertical of ``floor_deg``.
+        floor_band_m: beyond the paper, with ``floor_deg``: every point less than this above the
+            floor (the lowest horizontal surface, a plane fitted to it) is background too, metres;
+            None = off. A foot against a cabinet's base, or the strip where a normal straddles the
+            floor and a box's face, otherwise joins them into one cluster.
         merge_m: beyond the paper: components that face each other across an edge (within
             ``merge_px``) and whose depths along their shared border differ by less than this
             are one cluster (limbs cut off by a smaller depth step); None = off.
@@ -103,6 +112,7 @@ class DetectionParams:
     merge_px: int = 4
     merge_min_area: int = 50
     jump_m: float | None = 0.2
+    floor_band_m: float | None = 0.05
 
     def __post_init__(self) -> None:
         for name in ("edge_low_m", "edge_high_m"):
@@ -130,6 +140,9 @@ class DetectionParams:
         if self.jump_m is not None and (isinstance(self.jump_m, bool) or not isinstance(self.jump_m, int | float)
                                         or not 0 < self.jump_m < 100):
             raise ValueError(f"jump_m must be None or metres in (0, 100), got {self.jump_m!r}")
+        if self.floor_band_m is not None and (isinstance(self.floor_band_m, bool) or not isinstance(self.floor_band_m, int | float)
+                                              or not 0 < self.floor_band_m < 2):
+            raise ValueError(f"floor_band_m must be None or metres in (0, 2), got {self.floor_band_m!r}")
         if isinstance(self.tilt_deg, bool) or not isinstance(self.tilt_deg, int | float) or not -90 < self.tilt_deg < 90:
             raise ValueError(f"tilt_deg must be degrees in (-90, 90), got {self.tilt_deg!r}")
 
@@ -267,6 +280,11 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     if params.floor_deg is not None:
         floor = horizontal_surfaces(metres, intrinsics, params.floor_deg, params.tilt_deg)
         foreground[floor] = 0
+        if params.floor_band_m is not None:
+            band = floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
+            if band is not None:
+                foreground[band] = 0
+                floor = floor | band
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
                                                                    ltype=cv2.CV_32S)
     if params.merge_m is not None:
@@ -404,6 +422,57 @@ def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: flo
     flat[:2], flat[-2:] = flat[2], flat[-3]
     flat[:, :2], flat[:, -2:] = flat[:, 2:3], flat[:, -3:-2]
     return flat
+
+
+def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, band_m: float,
+               tilt_deg: float = 0.0) -> np.ndarray | None:
+    """True where a point lies less than ``band_m`` above the floor (or below it); None when no
+    floor is seen.
+
+    The floor is the lowest horizontal surface (of ``flat``, heights along the vertical of
+    ``tilt_deg``, in 2 cm bins) holding at least a fifth as many pixels as the fullest bin; a plane
+    is fitted to its points (so the camera's true pitch does not matter within the flat test's
+    tolerance), and each point's distance to it is measured.
+    """
+    h, w = metres.shape
+    t = np.radians(tilt_deg)
+    v = ((np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy))[:, None]
+    u = ((np.arange(w, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx))[None, :]
+    s = FLOOR_SAMPLE  # the floor is found on every s-th row and column
+    ys, xs = np.nonzero(flat[::s, ::s])
+    ys *= s
+    xs *= s
+    z = metres[ys, xs]
+    good = np.isfinite(z)
+    ys, xs, z = ys[good], xs[good], z[good]
+    if z.size < FLOOR_MIN_PIXELS / (s * s):
+        return None
+    height = z * (v[ys, 0] * np.float32(-np.cos(t)) + np.float32(np.sin(t)))  # up, metres
+    lowest = float(height.min())
+    counts = np.bincount(np.minimum(((height - lowest) / FLOOR_BIN_M).astype(np.int64), 500))
+    first = int(np.argmax(counts >= max(0.2 * counts.max(), FLOOR_MIN_PIXELS / (4 * s * s))))
+    level = lowest + FLOOR_BIN_M * (first + 0.5)
+    on = np.abs(height - level) < FLOOR_SLAB_M
+    if np.count_nonzero(on) < FLOOR_MIN_PIXELS / (4 * s * s):
+        return None
+    step = max(1, int(np.count_nonzero(on)) // FLOOR_FIT_POINTS)
+    zs = z[on][::step].astype(np.float64)
+    points = np.stack([zs * u[0, xs[on][::step]], zs * v[ys[on][::step], 0], zs], axis=1)
+    centre = points.mean(axis=0)
+    normal = np.linalg.svd(points - centre, full_matrices=False)[2][-1]
+    offset = float(normal @ centre)
+    if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
+        normal, offset = -normal, -offset
+    along = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
+    with np.errstate(invalid="ignore"):
+        return metres * along < np.float32(offset + band_m)
+
+
+FLOOR_BIN_M = 0.02
+FLOOR_SLAB_M = 0.05
+FLOOR_FIT_POINTS = 4000
+FLOOR_SAMPLE = 4
+FLOOR_MIN_PIXELS = 2000
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
