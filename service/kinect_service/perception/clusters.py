@@ -279,12 +279,11 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     floor = None
     if params.floor_deg is not None:
         floor = horizontal_surfaces(metres, intrinsics, params.floor_deg, params.tilt_deg)
-        foreground[floor] = 0
         if params.floor_band_m is not None:
             band = floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
             if band is not None:
-                foreground[band] = 0
-                floor = floor | band
+                floor |= band
+        foreground[floor] = 0
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
                                                                    ltype=cv2.CV_32S)
     if params.merge_m is not None:
@@ -470,7 +469,7 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
 
 FLOOR_BIN_M = 0.02
 FLOOR_SLAB_M = 0.05
-FLOOR_FIT_POINTS = 4000
+FLOOR_FIT_POINTS = 1000
 FLOOR_SAMPLE = 4
 FLOOR_MIN_PIXELS = 2000
 
