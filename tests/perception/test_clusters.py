@@ -199,6 +199,22 @@ def test_the_floor_band_follows_the_floor_whatever_the_cameras_pitch(pitch_deg):
     assert band[post & (height < 0.04)].any() and not band[post & (height > 0.06)].any()
 
 
+def test_a_desk_with_things_under_it_is_no_floor():
+    # a level camera 0.2 m above a desk top that runs from 1 m to 3 m away, the desk's front face
+    # (1 m away) below it and a wall at 3 m: the lowest horizontal surface in view is the desk, and
+    # a band at its height would cut through everything standing beside the desk
+    v = (np.arange(H, dtype=np.float32)[:, None] - K.cy) / K.fy * np.ones((1, W), np.float32)
+    with np.errstate(divide="ignore"):
+        top = np.where(v > 0, 0.2 / v, np.inf)
+    m = np.where(top < 1.0, 1.0, np.minimum(top, 3.0)).astype(np.float32)
+    flat = horizontal_surfaces(m, K, 25.0)
+    assert flat[(top > 1.1) & (top < 2.5)].mean() > 0.9  # the desk top is horizontal
+    assert floor_band(m, flat, K, 0.05) is None
+    # with nothing under it, the same top is a floor
+    level = np.minimum(top, 3.0).astype(np.float32)
+    assert floor_band(level, horizontal_surfaces(level, K, 25.0), K, 0.05) is not None
+
+
 def test_without_a_floor_there_is_no_band():
     m = wall(3.0)
     assert floor_band(m, horizontal_surfaces(m, K, 25.0), K, 0.05) is None

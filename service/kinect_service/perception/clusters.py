@@ -425,13 +425,15 @@ def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: flo
 
 def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, band_m: float,
                tilt_deg: float = 0.0) -> np.ndarray | None:
-    """True where a point lies less than ``band_m`` above the floor (or below it); None when no
-    floor is seen.
+    """True where a point lies less than ``band_m`` above the floor (or at most ``FLOOR_BELOW_M``
+    below it, the sensor's noise); None when no floor is seen.
 
     The floor is the lowest horizontal surface (of ``flat``, heights along the vertical of
     ``tilt_deg``, in 2 cm bins) holding at least a fifth as many pixels as the fullest bin; a plane
     is fitted to its points (so the camera's true pitch does not matter within the flat test's
-    tolerance), and each point's distance to it is measured.
+    tolerance), and each point's distance to it is measured. A surface with more than
+    ``FLOOR_UNDER_SHARE`` of the image's points over ``FLOOR_BELOW_M`` below it is not a floor
+    (a desk, with the floor out of view): None.
     """
     h, w = metres.shape
     t = np.radians(tilt_deg)
@@ -462,15 +464,25 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     offset = float(normal @ centre)
     if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
         normal, offset = -normal, -offset
-    along = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
+    # a floor has nothing under it: with the floor out of view the lowest surface may be a desk, and
+    # a band at its height would cut through the cabinet beside it and the chair under it
+    grid = metres[::s, ::s] * ((np.float32(normal[0]) * u[:, ::s]) + (np.float32(normal[1]) * v[::s]) + np.float32(normal[2]))
     with np.errstate(invalid="ignore"):
-        return metres * along < np.float32(offset + band_m)
+        under = np.count_nonzero(grid < np.float32(offset - FLOOR_BELOW_M))
+    if under > FLOOR_UNDER_SHARE * np.count_nonzero(np.isfinite(grid)):
+        return None
+    along = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
+    along *= metres  # each point's distance along the normal; minus the offset, its height
+    with np.errstate(invalid="ignore"):
+        return (along < np.float32(offset + band_m)) & (along > np.float32(offset - FLOOR_BELOW_M))
 
 
 FLOOR_BIN_M = 0.02
 FLOOR_SLAB_M = 0.05
 FLOOR_FIT_POINTS = 1000
 FLOOR_SAMPLE = 4
+FLOOR_BELOW_M = 0.1
+FLOOR_UNDER_SHARE = 0.02
 FLOOR_MIN_PIXELS = 2000
 
 
