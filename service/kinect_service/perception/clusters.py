@@ -53,6 +53,15 @@ MASK_SIZE = 32
 #: a step of h between two neighbouring pixels gives a 3×3 Sobel response of 4·h (kernel rows 1, 2, 1)
 SOBEL_STEP_GAIN = 4.0
 
+# the floor of :func:`floor_band`
+FLOOR_SAMPLE = 4  # it is found on every 4th row and column
+FLOOR_MIN_PIXELS = 2000  # horizontal pixels (of the full image) needed to look for it
+FLOOR_BIN_M = 0.02  # height bins
+FLOOR_SLAB_M = 0.05  # the points within this of the lowest full bin are fitted
+FLOOR_FIT_POINTS = 1000  # at most
+FLOOR_BELOW_M = 0.1  # points this far below the plane are not noise: they are under it
+FLOOR_UNDER_SHARE = 0.02  # more of the image than this under it, and it is no floor
+
 
 @dataclass(frozen=True, slots=True)
 class Intrinsics:
@@ -468,22 +477,15 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     # a band at its height would cut through the cabinet beside it and the chair under it
     grid = metres[::s, ::s] * ((np.float32(normal[0]) * u[:, ::s]) + (np.float32(normal[1]) * v[::s]) + np.float32(normal[2]))
     with np.errstate(invalid="ignore"):
-        under = np.count_nonzero(grid < np.float32(offset - FLOOR_BELOW_M))
-    if under > FLOOR_UNDER_SHARE * np.count_nonzero(np.isfinite(grid)):
+        seen = np.isfinite(grid)
+        under = np.count_nonzero((grid < np.float32(offset - FLOOR_BELOW_M)) & seen)
+    if under > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
         return None
     along = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
     along *= metres  # each point's distance along the normal; minus the offset, its height
     with np.errstate(invalid="ignore"):
         return (along < np.float32(offset + band_m)) & (along > np.float32(offset - FLOOR_BELOW_M))
 
-
-FLOOR_BIN_M = 0.02
-FLOOR_SLAB_M = 0.05
-FLOOR_FIT_POINTS = 1000
-FLOOR_SAMPLE = 4
-FLOOR_BELOW_M = 0.1
-FLOOR_UNDER_SHARE = 0.02
-FLOOR_MIN_PIXELS = 2000
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
