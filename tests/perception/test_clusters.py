@@ -121,14 +121,21 @@ def test_mask32_is_the_box_scaled_to_32_by_32():
     assert mask32(thin).any()
 
 
+def pitched_floor(pitch_deg: float, camera_m: float = 0.9, wall_m: float = 6.0) -> np.ndarray:
+    """Depth of an endless floor seen by a camera ``camera_m`` above it, pitched by ``pitch_deg``
+    (positive up), with a wall ``wall_m`` away."""
+    t = np.radians(pitch_deg)
+    v = (np.arange(H, dtype=np.float32)[:, None] - K.cy) / K.fy
+    along_up = -np.cos(t) * v + np.sin(t)  # a ray's component along the vertical, per unit depth
+    with np.errstate(divide="ignore"):
+        floor = np.where(along_up < 0, -camera_m / along_up, np.inf) * np.ones((1, W))
+    return np.minimum(floor, wall_m).astype(np.float32)
+
+
 def floor_scene(box: bool = True) -> np.ndarray:
     """A level camera 0.9 m above an endless floor, a wall at 5 m and a box standing at 2.5 m."""
     f, h = K.fy, 0.9
-    m = wall(5.0)
-    v = np.arange(H, dtype=np.float32)[:, None] - K.cy
-    with np.errstate(divide="ignore"):
-        floor = np.where(v > 0, h * f / v, np.inf) * np.ones((1, W), np.float32)
-    m = np.minimum(m, floor).astype(np.float32)
+    m = pitched_floor(0.0, h, wall_m=5.0)
     if box:  # 0.5 m wide, 1.2 m tall, its front face 2.5 m away
         top, bottom = int(K.cy + (h - 1.2) * f / 2.5), int(K.cy + h * f / 2.5)
         left, right = int(K.cx - 0.25 * f / 2.5), int(K.cx + 0.25 * f / 2.5)
@@ -149,17 +156,6 @@ def test_the_floor_is_background_and_a_box_standing_on_it_one_cluster():
     plain = detect(m, K, DetectionParams(**PLAIN))
     joined = cluster_at(plain, int(K.cx), int(K.cy + 100))
     assert joined is not None and joined.bbox[2] - joined.bbox[0] > 2 * (right - left)
-
-
-def pitched_floor(pitch_deg: float, camera_m: float = 0.9) -> np.ndarray:
-    """Depth of an endless floor seen by a camera ``camera_m`` above it, pitched by ``pitch_deg``
-    (positive up), with a wall at 6 m."""
-    t = np.radians(pitch_deg)
-    v = (np.arange(H, dtype=np.float32)[:, None] - K.cy) / K.fy
-    along_up = -np.cos(t) * v + np.sin(t)  # a ray's component along the vertical, per unit depth
-    with np.errstate(divide="ignore"):
-        floor = np.where(along_up < 0, -camera_m / along_up, np.inf) * np.ones((1, W))
-    return np.minimum(floor, 6.0).astype(np.float32)
 
 
 def test_the_floor_band_parts_two_things_that_touch_only_at_the_floor():

@@ -463,9 +463,10 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     first = int(np.argmax(counts >= max(0.2 * counts.max(), FLOOR_MIN_PIXELS / (4 * s * s))))
     level = lowest + FLOOR_BIN_M * (first + 0.5)
     on = np.abs(height - level) < FLOOR_SLAB_M
-    if np.count_nonzero(on) < FLOOR_MIN_PIXELS / (4 * s * s):
+    count = int(np.count_nonzero(on))
+    if count < FLOOR_MIN_PIXELS / (4 * s * s):
         return None
-    step = max(1, int(np.count_nonzero(on)) // FLOOR_FIT_POINTS)
+    step = max(1, count // FLOOR_FIT_POINTS)
     zs = z[on][::step].astype(np.float64)
     points = np.stack([zs * u[0, xs[on][::step]], zs * v[ys[on][::step], 0], zs], axis=1)
     centre = points.mean(axis=0)
@@ -473,19 +474,17 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     offset = float(normal @ centre)
     if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
         normal, offset = -normal, -offset
+    height_m = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
+    height_m *= metres
+    height_m -= np.float32(offset)  # every point's height above the plane
     # a floor has nothing under it: with the floor out of view the lowest surface may be a desk, and
     # a band at its height would cut through the cabinet beside it and the chair under it
-    grid = metres[::s, ::s] * ((np.float32(normal[0]) * u[:, ::s]) + (np.float32(normal[1]) * v[::s]) + np.float32(normal[2]))
+    grid = height_m[::s, ::s]
+    seen = np.isfinite(grid)
     with np.errstate(invalid="ignore"):
-        seen = np.isfinite(grid)
-        under = np.count_nonzero((grid < np.float32(offset - FLOOR_BELOW_M)) & seen)
-    if under > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
-        return None
-    along = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
-    along *= metres  # each point's distance along the normal; minus the offset, its height
-    with np.errstate(invalid="ignore"):
-        return (along < np.float32(offset + band_m)) & (along > np.float32(offset - FLOOR_BELOW_M))
-
+        if np.count_nonzero((grid < -FLOOR_BELOW_M) & seen) > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
+            return None
+        return (height_m < band_m) & (height_m > -FLOOR_BELOW_M)
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
