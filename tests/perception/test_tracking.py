@@ -80,7 +80,7 @@ def test_a_far_away_cluster_starts_a_new_object():
 
 
 def test_one_object_gets_at_most_one_cluster_per_frame_as_in_the_paper():
-    tracker = Tracker(TrackingParams(reidentify=False, share_pieces=False))
+    tracker = Tracker(TrackingParams(reidentify=False, share_pieces=False, continue_pieces=False))
     box = (200, 100, 300, 400)
     first = None
     for k in range(5):
@@ -154,7 +154,7 @@ def test_an_unmatched_piece_entering_at_the_border_above_a_matched_one_joins_it(
 
 
 def test_pieces_joined_again_keep_the_oldest_id():
-    tracker = Tracker(TrackingParams(share_pieces=False))
+    tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
     whole = (200, 100, 300, 400)
     first = _walk_in(tracker, whole)
     # an occluder cuts it: the upper part keeps the id, the lower part starts a new object
@@ -562,7 +562,8 @@ def test_tracking_params_from_mapping_refuses_unknown_keys():
     ("tentative_seen", 0), ("gate_m", 0.0), ("gate_mps", -1.0), ("gate_mps", None), ("reidentify", "yes"),
     ("reidentify", 1), ("inherit_target", None), ("position_weight", -0.1), ("position_weight", math.nan),
     ("position_weight", False), ("merge_hold_s", 0), ("merge_growth", 1.0), ("merge_growth", 0.5),
-    ("reidentify_m", 0), ("reidentify_threshold", -1), ("reidentify_s", "1"),
+    ("reidentify_m", 0), ("reidentify_threshold", -1), ("reidentify_s", "1"), ("reenter_s", 0), ("reenter_s", math.inf),
+    ("continue_pieces", "yes"), ("continue_pieces", None),
 ])
 def test_tracking_params_refuse_bad_values_naming_the_field(name, value):
     with pytest.raises(ValueError, match=name):
@@ -711,8 +712,9 @@ def test_pieces_of_one_stacked_by_an_occluder_are_folded_back_together():
     """A person cut in two by an occluder (one piece keeps their track, the other starts another,
     stacked above or below it at their depth) for 0.5 s; then the piece that kept the track is hidden
     and the other piece grows back into the whole person: its track is folded into the person's,
-    since pieces stacked one above the other were never seen side by side."""
-    tracker = Tracker()
+    since pieces stacked one above the other were never seen side by side. (With
+    ``continue_pieces`` the lower piece would keep the person's object from the start.)"""
+    tracker = Tracker(TrackingParams(continue_pieces=False))
     upper, lower = (300, 100, 380, 260), (300, 270, 380, 440)
     t = T0
     for _ in range(20):
@@ -754,3 +756,135 @@ def test_a_track_that_jumped_to_another_thing_loses_what_was_seen_of_the_old_one
     assert ids == [box] and tracker._objects[box].apart
     box, ids, tracker = hide_then_show(3.55)
     assert ids == [box] and not tracker._objects[box].apart
+
+
+# --- pieces coming off, people walking out and back in -----------------------------------------------
+def test_a_piece_coming_off_keeps_its_object():
+    """A person's legs come off their torso, 0.33 m deeper than it (too far apart in depth to count as
+    stacked pieces of one thing) but each within 0.3 m of the whole of the frame before: the legs
+    keep the person's object (``continue_pieces``); without the rule they start another."""
+    def run(on: bool) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(continue_pieces=on, reidentify=False))
+        first = _walk_in(tracker, (200, 100, 300, 400), z=2.15)
+        upper, lower = obs((200, 100, 300, 250), 2.0), obs((205, 255, 295, 400), 2.33)
+        return first, tracker.update([upper, lower], T0 + 5 * FRAME).ids
+    first, ids = run(True)
+    assert ids == [first, first]
+    first, ids = run(False)
+    assert ids[0] == first and ids[1] != first
+    # (two halves side by side, two people who stood as one and part, do not continue it:
+    # test_the_two_sides_of_a_person_a_passer_cuts_in_two_share_their_object)
+
+
+def _leave_and_return(params: TrackingParams, back_box, back_z: float = 2.0, away_s: float = 5.0,
+                      select: bool = False) -> tuple[int, list[int], Tracker]:
+    """Someone walks out at the left border (their box shrinking against it), stays out for
+    ``away_s`` and a cluster comes in at ``back_box``, ``back_z``."""
+    tracker = Tracker(params)
+    t = T0
+    for k in range(20):
+        x1 = 200 - 8 * k
+        person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+        if select and k == 3:
+            tracker.select_track(person)
+        t += FRAME
+    t += int(away_s * TICKS_PER_S)
+    tracker.update([], t - FRAME)
+    return person, tracker.update([obs(back_box, back_z)], t).ids, tracker
+
+
+def test_someone_who_walked_out_at_a_border_is_known_again_when_they_come_back_in_there():
+    params = TrackingParams(forget_s=2.0, reenter_s=30.0)
+    back = (0, 100, 45, 400)
+    person, ids, tracker = _leave_and_return(params, back)
+    assert ids == [person] and tracker.reidentified == 1
+    # the target that walked out is the target again when it comes back
+    person, ids, tracker = _leave_and_return(params, back, select=True)
+    assert ids == [person] and tracker.target == person
+    # not without reenter_s, nor after it, nor at the other border, nor at another depth
+    for kwargs in ({"params": TrackingParams(forget_s=2.0, reenter_s=None)},
+                   {"params": TrackingParams(forget_s=2.0, reenter_s=4.0)},
+                   {"params": params, "back_box": (595, 100, 640, 400)},
+                   {"params": params, "back_z": 3.5}):
+        kwargs = {"back_box": back, **kwargs}
+        person, ids, tracker = _leave_and_return(**kwargs)
+        assert ids != [person], kwargs
+        assert tracker.target is None
+
+
+def test_a_cluster_coming_in_beside_someone_at_the_border_is_not_taken_for_who_walked_out_there():
+    """What comes in at the border right beside a cluster already there at its depth is a piece of
+    that one, not someone back."""
+    tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False))
+    t = T0
+    for k in range(20):
+        x1 = 200 - 8 * k
+        person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+        t += FRAME
+    t += 5 * TICKS_PER_S
+    other = obs((0, 30, 30, 95), 2.1)  # someone else's head, already there
+    for _ in range(3):
+        first = tracker.update([other], t).ids[0]
+        t += FRAME
+    ids = tracker.update([other, obs((0, 100, 45, 400), 2.0)], t).ids
+    assert ids[0] == first and person not in ids
+
+
+def test_pieces_walking_out_together_come_back_as_the_one_seen_most(monkeypatch):
+    """A person walks out with their legs on a track of their own (started as they left); only the
+    person's track waits for them, so coming back legs first they are the person again."""
+    def run() -> tuple[int, int, list[int]]:
+        tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False))
+        t = T0
+        for k in range(20):
+            x1 = 200 - 8 * k
+            person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+            t += FRAME
+        for _ in range(6):  # leaving: torso and legs apart
+            ids = tracker.update([obs((0, 100, 25, 250), 2.0), obs((0, 300, 40, 400), 2.4)], t).ids
+            t += FRAME
+        legs = ids[1]
+        assert person != legs and ids[0] == person
+        t += 5 * TICKS_PER_S
+        tracker.update([], t - FRAME)
+        return person, legs, tracker.update([obs((0, 300, 40, 400), 2.4)], t).ids
+    person, legs, ids = run()
+    assert ids == [person]
+    monkeypatch.setattr(Tracker, "_depart", lambda self, obj, side: self._departed.__setitem__(obj.id, (obj, side)))
+    person, legs, ids = run()
+    assert ids == [legs]  # both waiting: the legs' own track fits best
+
+
+def test_new_pieces_stacked_one_above_the_other_both_fold_into_who_they_are():
+    """Someone hidden for a second comes out cut in two by a low occluder: two new objects, one
+    above the other. Both are the person again; two halves side by side would be one person and
+    something else."""
+    def run(pieces) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, absorb_pieces=False))
+        first = _walk_in(tracker, (200, 100, 300, 400), frames=15)
+        t = T0 + 15 * FRAME
+        for _ in range(30):
+            tracker.update([], t)
+            t += FRAME
+        return first, tracker.update([obs(b) for b in pieces], t).ids
+    first, ids = run([(215, 100, 315, 240), (215, 250, 315, 400)])
+    assert ids == [first, first]
+    first, ids = run([(215, 100, 262, 400), (268, 100, 315, 400)])
+    assert first in ids and len(set(ids)) == 2
+
+
+def test_reidentification_looks_along_the_floor_where_someone_walked_on_to():
+    """Someone walks right at 1 m/s and, before they are hidden, a low box hides their legs: their
+    visible part rises. Where they walked on to is along the floor, not up in the air."""
+    tracker = Tracker(TrackingParams(share_pieces=False, absorb_pieces=False, continue_pieces=False))
+    box = (100, 100, 160, 400)
+    for k in range(15):
+        bottom = 400 - max(0, k - 7) * 18  # the legs going behind the box in the last frames
+        x0, y0, x1, _ = shifted(box, round(4.4 * k))
+        first = tracker.update([obs((x0, y0, x1, bottom), 4.0, x_m=-1.5 + k / 30)], T0 + k * FRAME).ids[0]
+    occluder = obs((300, 0, 340, 480), 1.5)
+    out = 14 + 25
+    tracker.update([occluder], T0 + (out - 1) * FRAME)
+    x0, y0, x1, y1 = shifted(box, round(4.4 * out))
+    ids = tracker.update([obs((x0, y0, x1, y1), 4.0, x_m=-1.5 + out / 30), occluder], T0 + out * FRAME).ids
+    assert ids[0] == first

@@ -127,6 +127,10 @@ class TrackingParams:
             counting frames where their clusters were stacked one above the other at one depth
             (pieces of one person an occluder cut in two); two people side by side add up.
             Nothing folds into the target's track before the target was once seen whole.
+        reenter_s: an object forgotten while its last box touched a side border (someone who walked
+            out of the image) stays, for up to this long after it was last seen, a candidate for
+            re-identification — only by a cluster that comes in at that same border; seconds, None
+            = off (forgotten like the rest).
         reidentify_motion: the radius ``reidentify_m`` is also drawn around where each of the older
             object's appearances would be now had the object kept its velocity (fitted over its
             last 0.5 s, at most 2 m/s, extrapolated at most 2 s): someone who walked on behind an
@@ -138,6 +142,11 @@ class TrackingParams:
         share_pieces: pieces of one thing may share an object in a frame (see the module doc):
             stacked, or split by a nearer cluster that covers the gap between them, or entering at a
             side border at depths within 4 %; the object keeps its largest piece's appearance.
+        continue_pieces: a cluster that comes off another (a part of it, or what is left of someone
+            walking out of the image) keeps that one's object: an unmatched cluster lying mostly
+            (``ABSORB_SHARE``) inside the box of one of the previous frame's clusters, at its depth
+            (``STACKED_M``), and above or below the object's other clusters in this frame (never
+            beside them: two people who stood as one and part are two).
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
@@ -176,6 +185,7 @@ class TrackingParams:
     reidentify_threshold: float = 0.5
     reidentify_m: float = 0.7
     reidentify_overlap_s: float = 0.2
+    reenter_s: float | None = 30.0
     reidentify_motion: bool = True
     absorb_pieces: bool = True
     merge_hold_s: float | None = None
@@ -190,16 +200,17 @@ class TrackingParams:
     reacquire_max_m: float = 2.5
     reacquire_views: int = 30
     share_pieces: bool = True
+    continue_pieces: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.reidentify_overlap_s, bool) or not isinstance(self.reidentify_overlap_s, int | float) \
                 or not 0 <= self.reidentify_overlap_s < math.inf:
             raise ValueError(f"reidentify_overlap_s must be a number of seconds >= 0, got {self.reidentify_overlap_s!r}")
         for name in ("match_threshold", "tau_s", "forget_s", "tentative_forget_s", "reidentify_s", "reidentify_threshold", "reidentify_m",
-                     "gate_m", "gate_mps", "merge_hold_s", "merge_growth", "inherit_s", "reacquire_threshold",
+                     "gate_m", "gate_mps", "merge_hold_s", "reenter_s", "merge_growth", "inherit_s", "reacquire_threshold",
                      "reacquire_m", "reacquire_mps", "reacquire_max_m"):
             value = getattr(self, name)
-            if value is None and name in ("gate_m", "merge_hold_s"):
+            if value is None and name in ("gate_m", "merge_hold_s", "reenter_s"):
                 continue
             if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < math.inf:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -212,7 +223,7 @@ class TrackingParams:
             raise ValueError(f"position_weight must be a number >= 0, got {self.position_weight!r}")
         if not self.merge_growth > 1:
             raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
-        for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces"):
+        for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces", "continue_pieces"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -298,6 +309,8 @@ class Tracker:
     def __init__(self, params: TrackingParams | None = None) -> None:
         self.params = params or TrackingParams()
         self._objects: dict[int, _Object] = {}
+        self._departed: dict[int, tuple[_Object, int]] = {}  # objects that walked out: id → (object, side)
+        self._departed_target: int | None = None  # the target, if it walked out and may come back
         self._next_id = 1
         self._now: int | None = None
         self.target: int | None = None
@@ -310,6 +323,7 @@ class Tracker:
         self.reacquired = 0  # times the target moved to another track that fits its model
         self._views: deque[_Appearance] = deque(maxlen=self.params.reacquire_views)  # the target's model
         self._frame_at: int | None = None  # device time of the previous frame
+        self._pieces: list[tuple[Any, float, int]] = []  # the previous frame's clusters: box, depth, id
         self._view_at: int | None = None  # device time of the newest view in it
 
     # --- matching ----------------------------------------------------------------------------------
@@ -324,7 +338,8 @@ class Tracker:
         if self._now is not None and timestamp < self._now - p.forget_s * TICKS_PER_S:
             log.warning("device time went back by %.1f s: forgetting every object", (self._now - timestamp) / TICKS_PER_S)
             self._objects.clear()
-            self.target = None
+            self._departed.clear()
+            self.target = self._departed_target = None
         self._now = timestamp if self._now is None else max(self._now, timestamp)
         self._forget(timestamp)
         shapes = [ShapeMask(o.mask) for o in observations]
@@ -362,15 +377,47 @@ class Tracker:
         return self._publish(list(observations), ids, timestamp)
 
     def _forget(self, now: int) -> None:
+        """Forget objects unseen for too long; those that walked out at a side border depart instead
+        (see ``reenter_s``)."""
         p = self.params
         horizon = now - p.forget_s * TICKS_PER_S
         tentative = now - p.tentative_forget_s * TICKS_PER_S
         for object_id in [i for i, o in self._objects.items()
                           if o.last_seen < horizon or (o.seen < p.tentative_seen and o.last_seen < tentative)]:
-            del self._objects[object_id]
+            obj = self._objects.pop(object_id)
+            side = _side(obj.appearances[-1].bbox, p) if obj.appearances and obj.seen >= p.tentative_seen else 0
             if self.target == object_id:
                 log.info("target track %d forgotten", object_id)
                 self.target = None
+                self._departed_target = object_id
+            if p.reenter_s is not None and side:
+                self._depart(obj, side)
+            elif self._departed_target == object_id:
+                self._departed_target = None
+        if self._departed:
+            gone = now - (p.reenter_s or 0.0) * TICKS_PER_S
+            for object_id in [i for i, (o, _side_) in self._departed.items() if o.last_seen < gone]:
+                del self._departed[object_id]
+                if self._departed_target == object_id:
+                    self._departed_target = None
+
+    def _depart(self, obj: _Object, side: int) -> None:
+        """``obj`` walked out at ``side``. Objects that walked out there within
+        ``tentative_forget_s`` of it at its depth (within ``MOVED_ON_M``) were pieces of one person
+        leaving: only the one seen most often waits for them to come back."""
+        p = self.params
+        last = obj.appearances[-1]
+        for other_id, (other, out) in list(self._departed.items()):
+            if out == side and abs(other.last_seen - obj.last_seen) <= p.tentative_forget_s * TICKS_PER_S \
+                    and abs(other.appearances[-1].centroid[2] - last.centroid[2]) <= MOVED_ON_M:
+                if other.seen >= obj.seen:
+                    if self._departed_target == obj.id:
+                        self._departed_target = other.id
+                    return
+                del self._departed[other_id]
+                if self._departed_target == other_id:
+                    self._departed_target = obj.id
+        self._departed[obj.id] = (obj, side)
 
     def _candidates(self, boxes: np.ndarray, centroids: np.ndarray, now: int, objects: Sequence[_Object]) \
             -> tuple[list[_Appearance], np.ndarray, np.ndarray, np.ndarray]:
@@ -464,7 +511,31 @@ class Tracker:
                               and abs(observations[k].centroid_m[2] - z) <= ENTERING_DEPTH_SHARE * z), None)
                     if k is not None:
                         result[j] = result[k]
+        if self.params.continue_pieces:
+            self._continue_pieces(observations, result)
         return result
+
+    def _continue_pieces(self, observations: Sequence[Observation], result: list[int | None]) -> None:
+        """A part coming off: an unmatched cluster lying mostly (``ABSORB_SHARE``) inside the box of
+        one of the previous frame's clusters, at its depth (within ``STACKED_M``), is a piece of
+        that cluster's object and takes it (of several, the one it lies most inside), if it lies
+        above or below the object's other clusters in this frame, not beside them. Smaller pieces
+        keep no appearance to be matched by, and a piece that broke off a whole matches the
+        whole's appearances badly."""
+        if not self._pieces or None not in result:
+            return
+        stacked = _stacked(observations, SHARE_ACROSS, math.inf)
+        for j, obs in enumerate(observations):
+            if result[j] is not None:
+                continue
+            own = max(_box_area(obs.bbox), 1.0)
+            fits = [(_common_area(obs.bbox, box) / own, object_id) for box, z, object_id in self._pieces
+                    if object_id in self._objects and abs(z - obs.centroid_m[2]) <= STACKED_M]
+            # not beside the object's clusters of this frame (two people who stood as one and part)
+            fits = [f for f in fits if f[0] >= ABSORB_SHARE
+                    and all(stacked[j, k] for k, owner in enumerate(result) if owner == f[1])]
+            if fits:
+                result[j] = max(fits)[1]
 
     def _merged(self, obj: _Object, obs: Observation, now: int) -> bool:
         """Whether ``obs``, matched to ``obj``, looks like ``obj`` run together with something else:
@@ -643,6 +714,14 @@ class Tracker:
                                                   and _once_as_large(o, observations[i])
                                                   and not _at_border(observations[i].bbox, p)))
                      and o.first_seen < newcomer.first_seen and newcomer.beside.get(o.id, 0) <= overlap]
+            side = _side(observations[i].bbox, p)
+            if side and self._departed and not any(
+                    ids[k] != ids[i] and _side(observations[k].bbox, p) == side
+                    and abs(observations[k].centroid_m[2] - observations[i].centroid_m[2]) <= MOVED_ON_M
+                    for k in range(len(observations))):
+                # coming in alone at a side border (not a piece of someone there): who walked out
+                # at that border may be back
+                older += [o for o, out in self._departed.values() if out == side and o.first_seen < newcomer.first_seen]
             apps = [a for o in older for a in o.appearances]
             if not apps:
                 continue
@@ -657,6 +736,7 @@ class Tracker:
                         velocities[o.id] = o.velocity()
                 lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
                 v_m = np.array([velocities[k] if velocities[k] is not None else (0.0, 0.0, 0.0) for k in owner])
+                v_m[:, 1] = 0.0  # people walk: a vertical drift is their visible part changing (occluded)
                 near |= np.linalg.norm(where + v_m * lead[:, None] - centre, axis=1) <= p.reidentify_m
             box = np.asarray(observations[i].bbox, dtype=np.float64)
             best: dict[int, float] = {}
@@ -669,17 +749,26 @@ class Tracker:
                     best[owner[m]] = d
             pairs += [(d, i, old_id) for old_id, d in best.items()]
         done_obs: set[int] = set()
-        done_old: set[int] = set()
+        done_old: dict[int, list[int]] = {}  # old object → the clusters folded into it
+        stacked = _stacked(observations, SHARE_ACROSS) if len(pairs) > 1 else None
         for _d, i, old_id in sorted(pairs):
-            if i in done_obs or old_id in done_old:
+            if i in done_obs or ids[i] == old_id:
                 continue
+            if old_id in done_old and (stacked is None or not any(stacked[i, k] for k in done_old[old_id])):
+                continue  # (another piece of the same thing, stacked on one folded into it, folds too)
             if p.reacquire and old_id == self.target and not self._views:
                 continue  # nothing folds into the target's track before the target was once seen whole
             young_id = ids[i]
+            if old_id in self._departed:  # back in at the border it walked out at
+                self._objects[old_id] = self._departed.pop(old_id)[0]
+                if self._departed_target == old_id and self.target is None:
+                    self.target = old_id
+                    log.info("target track %d came back", old_id)
+                self._departed_target = None if self._departed_target == old_id else self._departed_target
             self._fold(self._objects[young_id], self._objects[old_id])
             ids = [old_id if object_id == young_id else object_id for object_id in ids]
             done_obs.add(i)
-            done_old.add(old_id)
+            done_old.setdefault(old_id, []).append(i)
         return ids
 
     def _absorb(self, observations: Sequence[Observation], ids: list[int], previous: int) -> list[int]:
@@ -768,6 +857,7 @@ class Tracker:
                            "age_s": round((now - obj.first_seen) / TICKS_PER_S, 3), "seen": obj.seen})
             if object_id == self.target:
                 position = where
+        self._pieces = [(o.bbox, o.centroid_m[2], i) for o, i in zip(observations, ids)]
         frame = FrameTracks(now, observations, ids, self.target, position, tracks)
         self._last = frame
         return frame
@@ -827,6 +917,7 @@ class Tracker:
         """A selection: the target's model starts afresh, and what the last frame shows beside the
         target (outside its box) is something else."""
         self._views.clear()
+        self._departed_target = None
         for obj in self._objects.values():
             obj.apart = False
         frame = self._last
@@ -847,10 +938,10 @@ class Tracker:
                     obj.apart = True
 
 
-def _stacked(observations: Sequence[Observation], across_share: float = 0.5) -> np.ndarray:
-    """N×N: clusters stacked one above the other at one depth (within ``STACKED_M``), sharing at least
-    half the narrower one's width and overlapping by at most a quarter of the shorter one's height —
-    a head above a body, legs below a torso an occluder cut off."""
+def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M) -> np.ndarray:
+    """N×N: clusters stacked one above the other at one depth (within ``depth_m``), sharing at least
+    ``across_share`` of the narrower one's width and overlapping by at most a quarter of the
+    shorter one's height — a head above a body, legs below a torso an occluder cut off."""
     boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
     depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
     across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
@@ -858,7 +949,7 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5) -> 
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
         & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
-        & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
+        & (np.abs(depth[:, None] - depth[None, :]) <= depth_m)
 
 
 def _split(observations: Sequence[Observation]) -> np.ndarray:
@@ -908,6 +999,11 @@ def _box_area(b: Any) -> float:
 
 def _at_side(bbox: Any, p: TrackingParams) -> bool:
     return bbox[0] <= 1 or bbox[2] >= p.width - 1
+
+
+def _side(bbox: Any, p: TrackingParams) -> int:
+    """-1 for a box touching the image's left border, 1 for its right, else 0."""
+    return -1 if bbox[0] <= 1 else 1 if bbox[2] >= p.width - 1 else 0
 
 
 def _at_border(bbox: Any, p: TrackingParams) -> bool:
