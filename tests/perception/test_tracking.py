@@ -888,3 +888,26 @@ def test_reidentification_looks_along_the_floor_where_someone_walked_on_to():
     x0, y0, x1, y1 = shifted(box, round(4.4 * out))
     ids = tracker.update([obs((x0, y0, x1, y1), 4.0, x_m=-1.5 + out / 30), occluder], T0 + out * FRAME).ids
     assert ids[0] == first
+
+
+def test_a_piece_inside_a_persons_box_at_about_their_depth_is_not_someone_beside_them(monkeypatch):
+    """A small cluster inside a person's box, 0.35 m behind them (their far arm through a gap), seen
+    with them for 0.5 s, is a part of them: when the person's cluster is gone and that piece is all
+    there is, it is folded into the person. Seen beside them for as long, it would be someone else."""
+    def run() -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, absorb_pieces=False))
+        person, t = (200, 100, 300, 400), T0
+        for _ in range(20):
+            first = tracker.update([obs(person, 2.5)], t).ids[0]
+            t += FRAME
+        arm = obs((230, 200, 260, 280), 2.85)
+        for _ in range(15):
+            ids = tracker.update([obs(person, 2.5), arm], t).ids
+            t += FRAME
+        assert ids[0] == first and ids[1] != first
+        return first, tracker.update([obs((222, 180, 268, 300), 2.6)], t).ids
+    first, ids = run()
+    assert ids == [first]
+    monkeypatch.setattr(tracking, "_enclosed", lambda observations: np.zeros((len(observations),) * 2, bool))
+    first, ids = run()
+    assert ids != [first]

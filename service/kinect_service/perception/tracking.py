@@ -670,11 +670,13 @@ class Tracker:
         """Add this frame's duration to every pair of objects seen together in it, except pieces of
         one thing: stacked boxes (sharing at least half the narrower one's width, overlapping by at
         most a quarter of the shorter one's height) at depths within ``STACKED_M`` — a head above a
-        body, legs below a torso an occluder cut off."""
+        body, legs below a torso an occluder cut off — and a box lying mostly inside the other at
+        about its depth (:func:`_enclosed`)."""
         if last is None or len(ids) < 2:
             return
         step = min(max(now - last, 0), TICKS_PER_S // 10)
         beside = ~_stacked(observations)
+        beside &= ~_enclosed(observations)
         for i, j in zip(*np.nonzero(np.triu(beside, 1))):
             a, b = self._objects[ids[i]], self._objects[ids[j]]
             if a is not b:
@@ -950,6 +952,19 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5, dep
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
         & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
         & (np.abs(depth[:, None] - depth[None, :]) <= depth_m)
+
+
+def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: one box lying mostly (``ABSORB_SHARE``) inside the other at about its depth (within
+    ``MOVED_ON_M``) — an arm or the far leg inside a person's silhouette, not someone beside them."""
+    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
+    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
+    down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+    common = np.maximum(across, 0) * np.maximum(down, 0)
+    area = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
+    inside = common >= ABSORB_SHARE * np.minimum(area[:, None], area[None, :])
+    return inside & (np.abs(depth[:, None] - depth[None, :]) <= MOVED_ON_M)
 
 
 def _split(observations: Sequence[Observation]) -> np.ndarray:
