@@ -911,3 +911,28 @@ def test_a_piece_inside_a_persons_box_at_about_their_depth_is_not_someone_beside
     monkeypatch.setattr(tracking, "_enclosed", lambda observations: np.zeros((len(observations),) * 2, bool))
     first, ids = run()
     assert ids != [first]
+
+
+def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_it_fits_best():
+    """A person hidden behind someone shows first a fragment (a new, young object, seen beside them
+    for a third of a second, so it is not folded into them), then both are hidden, then the person
+    comes out whole, nearer the fragment's box than their own. Both fit; the established person
+    takes them back, not the fragment."""
+    tracker = Tracker(TrackingParams(match_threshold=0.3, share_pieces=False, continue_pieces=False,
+                                     absorb_pieces=False))
+    person, fragment, t = (200, 100, 300, 400), (330, 100, 400, 400), T0
+    for _ in range(20):
+        first = tracker.update([obs(person, 4.0)], t).ids[0]
+        t += FRAME
+    for _ in range(10):
+        ids = tracker.update([obs(person, 4.0), obs(fragment, 4.0)], t).ids
+        t += FRAME
+    assert ids[0] == first and ids[1] != first
+    young = ids[1]
+    for _ in range(5):
+        tracker.update([], t)
+        t += FRAME
+    whole = obs((290, 100, 380, 400), 4.0)
+    # the whole fits the fragment's box far better (0.07 against 0.21) and both within reidentify_m
+    assert tracker.update([whole], t).ids == [first]
+    assert young in tracker.live_tracks()

@@ -690,7 +690,9 @@ class Tracker:
         Candidate pairs (a new object's cluster, an older object's kept appearance) within
         ``reidentify_m`` in 3-D are scored d_bbox + d22 without age weighting (the time since the
         older object was seen may be long: the radius stands in for it); the pairs below
-        ``reidentify_threshold`` are taken greedily by increasing score, each object once.
+        ``reidentify_threshold`` are taken greedily, those with an established older object (seen
+        first more than ``reidentify_s`` ago) before those with a young one, each by increasing
+        score; each object once (but new objects stacked one above the other fold together).
         """
         p = self.params
         young_after = now - p.reidentify_s * TICKS_PER_S
@@ -753,7 +755,11 @@ class Tracker:
         done_obs: set[int] = set()
         done_old: dict[int, list[int]] = {}  # old object → the clusters folded into it
         stacked = _stacked(observations, SHARE_ACROSS) if len(pairs) > 1 else None
-        for _d, i, old_id in sorted(pairs):
+        # an established object before a young one, however much better the young one fits: a young
+        # object is mostly a fragment (the first piece of someone coming out from behind another),
+        # and what comes out whole is who it was a fragment of
+        first = {k: o.first_seen for k, o in self._objects.items()} | {k: o.first_seen for k, (o, _s) in self._departed.items()}
+        for _young, _d, i, old_id in sorted((first[old_id] >= young_after, d, i, old_id) for d, i, old_id in pairs):
             if i in done_obs or ids[i] == old_id:
                 continue
             if old_id in done_old and (stacked is None or not any(stacked[i, k] for k in done_old[old_id])):
