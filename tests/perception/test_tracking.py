@@ -262,9 +262,9 @@ def test_objects_are_forgotten_after_forget_s_of_device_time_however_fast_update
 
     def seen_then_idle(idle_updates: int, gap_s: float) -> Tracker:
         tracker = Tracker(params)
-        for k in range(10):
+        for k in range(20):
             tracker.update([obs(box)], T0 + k * FRAME)
-        last = T0 + 9 * FRAME
+        last = T0 + 19 * FRAME
         for j in range(1, idle_updates + 1):  # many quick calls or one: only device time counts
             tracker.update([], last + int(gap_s * TICKS_PER_S * j / idle_updates))
         return tracker
@@ -310,7 +310,7 @@ def test_age_weighting_makes_an_old_appearance_lose_to_a_recent_one():
     def run(tau_s: float) -> tuple[int, int, int]:
         tracker = Tracker(TrackingParams(tau_s=tau_s, position_weight=0.0, reidentify=False))
         t = T0
-        for _ in range(10):  # A at 4.5 m
+        for _ in range(20):  # A at 4.5 m
             a = tracker.update([obs(shifted(cluster, 10), 4.5, x_m=0.0)], t).ids[0]
             t += FRAME
         for _ in range(60):  # then B, 2.5 m nearer (outside A's 3-D gate while A is recent), for 2 s
@@ -834,7 +834,8 @@ def test_pieces_walking_out_together_come_back_as_the_one_seen_most(monkeypatch)
     """A person walks out with their legs on a track of their own (started as they left); only the
     person's track waits for them, so coming back legs first they are the person again."""
     def run() -> tuple[int, int, list[int]]:
-        tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False))
+        tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False,
+                                         tentative_seen=5))  # (the legs, seen 6 times, are no passing fragment)
         t = T0
         for k in range(20):
             x1 = 200 - 8 * k

@@ -173,7 +173,7 @@ class TrackingParams:
     match_threshold: float = 0.8
     tau_s: float = 1.0
     forget_s: float = 8.0
-    tentative_seen: int = 5
+    tentative_seen: int = 15
     tentative_forget_s: float = 0.5
     history: int = 15
     width: int = 640
