@@ -180,7 +180,7 @@ def test_pieces_are_not_absorbed_by_a_cluster_at_another_depth():
 
 
 def test_a_whole_coming_back_beside_the_piece_left_of_it_takes_its_id(monkeypatch):
-    def run() -> tuple[int, list[int]]:
+    def run(z: float = 2.0) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(share_pieces=False, absorb_pieces=False))
         first = _walk_in(tracker, (200, 100, 300, 400), frames=10)
         piece = obs((250, 250, 300, 400))  # an occluder hides all but its lower right part
@@ -188,10 +188,14 @@ def test_a_whole_coming_back_beside_the_piece_left_of_it_takes_its_id(monkeypatc
         for k in range(5):
             assert tracker.update([piece], t + k * FRAME).ids == [first]
         # the rest of it comes back beside what is left of the piece: a new cluster, far larger
-        ids = tracker.update([obs((180, 100, 250, 400)), obs((250, 300, 280, 400))], t + 5 * FRAME).ids
+        ids = tracker.update([obs((180, 100, 250, 400), z), obs((250, 300, 280, 400))], t + 5 * FRAME).ids
         return first, ids
     first, ids = run()
     assert ids == [first, first]
+    # 0.45 m behind where the object was ever seen (within reidentify_m of it): something else
+    # (a person walking behind a low box, whose legs came out beside what is left of the box)
+    first, ids = run(2.45)
+    assert ids[1] == first and ids[0] != first
     monkeypatch.setattr(tracking, "ON_PIECE", 0.0)  # only objects unseen in the frame
     first, ids = run()
     assert ids[1] == first and ids[0] != first

@@ -711,12 +711,14 @@ class Tracker:
             # stacked while an occluder cut it, are not
             overlap = p.reidentify_overlap_s * TICKS_PER_S
             # (an older object seen now only on a small piece counts too, if it was once about as
-            # large as this cluster: the piece is what is left of it beside the whole it shows again;
-            # not for a cluster at the border, where a person walking in past a crate matches the crate)
+            # large as this cluster and seen at its depth: the piece is what is left of it beside
+            # the whole it shows again; not for a cluster at the border, where a person walking in
+            # past a crate matches the crate, nor for one 0.45 m behind a box the box's piece is left of)
             older = [o for o in self._objects.values()
                      if (o.id not in seen_now or (largest_now.get(o.id, 0) < ON_PIECE * observations[i].area
                                                   and _once_as_large(o, observations[i])
-                                                  and not _at_border(observations[i].bbox, p)))
+                                                  and not _at_border(observations[i].bbox, p)
+                                                  and _seen_at_depth(o, observations[i].centroid_m[2])))
                      and o.first_seen < newcomer.first_seen and newcomer.beside.get(o.id, 0) <= overlap]
             side = _side(observations[i].bbox, p)
             if side and self._departed and not any(
@@ -990,6 +992,11 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
+
+
+def _seen_at_depth(obj: _Object, z: float) -> bool:
+    """Whether one of ``obj``'s kept appearances lies at depth ``z`` (within ``STACKED_M``)."""
+    return any(abs(a.centroid[2] - z) <= STACKED_M for a in obj.appearances)
 
 
 def _once_as_large(obj: _Object, obs: Observation) -> bool:
