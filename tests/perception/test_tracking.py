@@ -567,7 +567,8 @@ def test_tracking_params_from_mapping_refuses_unknown_keys():
     ("reidentify", 1), ("inherit_target", None), ("position_weight", -0.1), ("position_weight", math.nan),
     ("position_weight", False), ("merge_hold_s", 0), ("merge_growth", 1.0), ("merge_growth", 0.5),
     ("reidentify_m", 0), ("reidentify_threshold", -1), ("reidentify_s", "1"), ("reenter_s", 0), ("reenter_s", math.inf),
-    ("continue_pieces", "yes"), ("continue_pieces", None),
+    ("continue_pieces", "yes"), ("continue_pieces", None), ("reidentify_depth_weight", -0.1),
+    ("reidentify_depth_weight", math.inf),
 ])
 def test_tracking_params_refuse_bad_values_naming_the_field(name, value):
     with pytest.raises(ValueError, match=name):
@@ -941,3 +942,24 @@ def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_
     # the whole fits the fragment's box far better (0.07 against 0.21) and both within reidentify_m
     assert tracker.update([whole], t).ids == [first]
     assert young in tracker.live_tracks()
+
+
+def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_depth():
+    """Two objects unseen for a second: a person 4.9 m away and a patch of wall 5.4 m away (seen
+    between someone's legs). A new cluster 4.95 m away has almost the wall patch's box; the
+    person's box is further off (0.25 against 0.02), but the wall is half a metre behind it."""
+    def run(weight: float) -> tuple[int, int, list[int]]:
+        tracker = Tracker(TrackingParams(reidentify_depth_weight=weight, share_pieces=False, continue_pieces=False,
+                                         absorb_pieces=False))
+        t = T0
+        for _ in range(20):
+            person, wall = tracker.update([obs((350, 150, 410, 400), 4.9), obs((380, 250, 420, 330), 5.4)], t).ids
+            t += FRAME
+        for _ in range(30):
+            tracker.update([], t)
+            t += FRAME
+        return person, wall, tracker.update([obs((378, 245, 422, 335), 4.95)], t).ids
+    person, wall, ids = run(1.0)
+    assert ids == [person]
+    person, wall, ids = run(0.0)
+    assert ids == [wall]

@@ -119,8 +119,12 @@ class TrackingParams:
             None = no gate (the paper).
         reidentify: fold new objects into older unseen ones that match them (see the module doc).
         reidentify_s: how long an object counts as new, seconds.
-        reidentify_threshold: d_bbox + d22 (not age-weighted) below which a new object is folded into
-            an older one.
+        reidentify_threshold: d_bbox + d22 (not age-weighted) + the depth term below which a new
+            object is folded into an older one.
+        reidentify_depth_weight: the depth term: this times the difference in depth, metres, between
+            the cluster and the appearance (or where the appearance's object was heading), 0 = off.
+            A patch of wall between someone's legs and a person 0.45 m in front of it can have much
+            the same box and shape; their depths tell them apart.
         reidentify_m: and only if its cluster's 3-D centroid is within this of one of the older
             object's kept appearances, metres (however long ago that was).
         reidentify_overlap_s: and only if the two were seen together for at most this long, not
@@ -175,14 +179,15 @@ class TrackingParams:
     forget_s: float = 8.0
     tentative_seen: int = 15
     tentative_forget_s: float = 0.5
-    history: int = 15
+    history: int = 20
     width: int = 640
     height: int = 480
     gate_m: float | None = 0.5
     gate_mps: float = 2.0
     reidentify: bool = True
     reidentify_s: float = 1.0
-    reidentify_threshold: float = 0.5
+    reidentify_threshold: float = 0.7
+    reidentify_depth_weight: float = 1.0
     reidentify_m: float = 0.7
     reidentify_overlap_s: float = 0.2
     reenter_s: float | None = 30.0
@@ -218,9 +223,10 @@ class TrackingParams:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if isinstance(self.position_weight, bool) or not isinstance(self.position_weight, int | float) \
-                or not 0 <= self.position_weight < math.inf:
-            raise ValueError(f"position_weight must be a number >= 0, got {self.position_weight!r}")
+        for name in ("position_weight", "reidentify_depth_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < math.inf:
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
         if not self.merge_growth > 1:
             raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
         for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces", "continue_pieces"):
@@ -734,7 +740,9 @@ class Tracker:
             owner = [o.id for o in older for _ in o.appearances]
             where = np.stack([a.centroid for a in apps])
             centre = np.asarray(observations[i].centroid_m)
-            near = np.linalg.norm(where - centre, axis=1) <= p.reidentify_m
+            apart = np.linalg.norm(where - centre, axis=1)
+            near = apart <= p.reidentify_m
+            deep = np.abs(where[:, 2] - centre[2])  # depth differences, metres
             if p.reidentify_motion:
                 # or near where the appearance would be now, had its object kept going
                 for o in older:
@@ -743,11 +751,14 @@ class Tracker:
                 lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
                 v_m = np.array([velocities[k] if velocities[k] is not None else (0.0, 0.0, 0.0) for k in owner])
                 v_m[:, 1] = 0.0  # people walk: a vertical drift is their visible part changing (occluded)
-                near |= np.linalg.norm(where + v_m * lead[:, None] - centre, axis=1) <= p.reidentify_m
+                ahead = where + v_m * lead[:, None]
+                near |= np.linalg.norm(ahead - centre, axis=1) <= p.reidentify_m
+                deep = np.minimum(deep, np.abs(ahead[:, 2] - centre[2]))
+            term = p.reidentify_depth_weight * deep
             box = np.asarray(observations[i].bbox, dtype=np.float64)
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
-                rough = float(np.abs(apps[m].bbox - box).sum()) / p.diagonal
+                rough = float(np.abs(apps[m].bbox - box).sum()) / p.diagonal + float(term[m])
                 if rough >= min(best.get(owner[m], p.reidentify_threshold), p.reidentify_threshold):
                     continue
                 d = rough + shapes[i].d22(apps[m].shape) / MASK_SIZE
