@@ -818,18 +818,16 @@ def test_someone_who_walked_out_at_a_border_is_known_again_when_they_come_back_i
 
 
 def test_a_cluster_coming_in_beside_someone_at_the_border_is_not_taken_for_who_walked_out_there():
-    """What comes in at the border right beside a cluster already there at its depth is a piece of
-    that one, not someone back."""
+    """What comes in at the border right beside a cluster already there at its depth (someone
+    standing at the border all along) is a piece of that one, not someone back."""
     tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False))
-    t = T0
+    other, t = obs((0, 30, 30, 95), 2.1), T0
     for k in range(20):
         x1 = 200 - 8 * k
-        person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+        person, first = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0), other], t).ids
         t += FRAME
-    t += 5 * TICKS_PER_S
-    other = obs((0, 30, 30, 95), 2.1)  # someone else's head, already there
-    for _ in range(3):
-        first = tracker.update([other], t).ids[0]
+    for _ in range(5 * 30):
+        assert tracker.update([other], t).ids == [first]
         t += FRAME
     ids = tracker.update([other, obs((0, 100, 45, 400), 2.0)], t).ids
     assert ids[0] == first and person not in ids
@@ -963,3 +961,27 @@ def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_dept
     assert ids == [person]
     person, wall, ids = run(0.0)
     assert ids == [wall]
+
+
+def test_the_first_sliver_of_someone_coming_back_in_where_they_walked_out_is_them():
+    """One second after someone walked out at the left border, an arm comes in there at about their
+    depth: nothing like any view of them, but the only one who walked out there. At 0.8 m from their
+    depth, or with two who walked out there, it is someone new."""
+    arm = (0, 380, 15, 440)  # (a hand low at the border: re-identification alone does not take it)
+    params = TrackingParams()
+    person, ids, tracker = _leave_and_return(params, arm, back_z=2.3, away_s=1.0)
+    assert ids == [person]
+    person, ids, tracker = _leave_and_return(params, arm, back_z=2.8, away_s=1.0)
+    assert ids != [person]
+    # two walked out there: no telling which (a low threshold: only the rule could take the hand)
+    tracker = Tracker(TrackingParams(reidentify_threshold=0.2))
+    t = T0
+    for k in range(20):
+        x1 = 200 - 8 * k
+        box = (max(0, x1 - 90), 100, x1, 400)
+        pair = tracker.update([obs(box, 2.0), obs(shifted(box, 0, 30), 2.2)], t).ids
+        t += FRAME
+    assert len(set(pair)) == 2
+    t += TICKS_PER_S
+    tracker.update([], t - FRAME)
+    assert tracker.update([obs(arm, 2.1)], t).ids[0] not in pair

@@ -727,13 +727,22 @@ class Tracker:
                                                   and _seen_at_depth(o, observations[i].centroid_m[2])))
                      and o.first_seen < newcomer.first_seen and newcomer.beside.get(o.id, 0) <= overlap]
             side = _side(observations[i].bbox, p)
-            if side and self._departed and not any(
+            if side and not any(
                     ids[k] != ids[i] and _side(observations[k].bbox, p) == side
                     and abs(observations[k].centroid_m[2] - observations[i].centroid_m[2]) <= MOVED_ON_M
                     for k in range(len(observations))):
                 # coming in alone at a side border (not a piece of someone there): who walked out
                 # at that border may be back
-                older += [o for o, out in self._departed.values() if out == side and o.first_seen < newcomer.first_seen]
+                back = [o for o, out in self._departed.values() if out == side and o.first_seen < newcomer.first_seen]
+                older += back
+                # and if only one walked out there at about this depth (forgotten or not), it is
+                # that one, whatever its first sliver looks like (an arm fits no whole view)
+                out_there = back + [o for o in older if o.id not in seen_now and o.seen >= p.tentative_seen
+                                    and o.appearances and _side(o.appearances[-1].bbox, p) == side and o not in back]
+                z = observations[i].centroid_m[2]
+                at_depth = [o for o in out_there if abs(o.appearances[-1].centroid[2] - z) <= MOVED_ON_M]
+                if len(at_depth) == 1:
+                    pairs.append((math.nextafter(p.reidentify_threshold, 0.0), i, at_depth[0].id))  # any true fit wins
             apps = [a for o in older for a in o.appearances]
             if not apps:
                 continue
