@@ -17,18 +17,20 @@ most one cluster per frame: pairs are taken greedily by increasing d_final, and 
 object was taken looks again among the others. Unmatched clusters start new objects; objects not seen
 for ``forget_s`` are forgotten.
 
-Beyond the paper, both switchable, both using the 3-D centroids the clusters carry:
+Beyond the paper, switchable, using the 3-D centroids the clusters carry:
 
 * **3-D gate** (``gate_m``, ``gate_mps``): an appearance can only match a cluster whose 3-D centroid
   lies within ``gate_m + gate_mps · age`` of its own, so a cluster at 4 m never takes the track of a
   person at 2.5 m because their boxes overlap;
 * **re-identification** (``reidentify``): an object first seen less than ``reidentify_s`` ago whose
-  cluster matches an older object not seen in this frame (d_bbox + d22 below
-  ``reidentify_threshold``, its 3-D centroid within ``reidentify_m`` of one of the older object's
-  appearances, the two not seen side by side for longer than ``reidentify_overlap_s``) is folded
-  into that older object, which keeps its id. This re-attaches a
-  person to their track after someone walked in front of them: during the occlusion the emerging
-  part of them is a new cluster while the vanishing part still carries the old object.
+  cluster matches an older object not seen in this frame (d_bbox + d22 + the depth difference
+  times ``reidentify_depth_weight`` below ``reidentify_threshold``, its 3-D centroid within
+  ``reidentify_m`` of one of the older object's appearances, the two not seen side by side for
+  longer than ``reidentify_overlap_s``) is folded into that older object, which keeps its id; an
+  established older object goes before a young one. This re-attaches a person to their track
+  after someone walked in front of them: during the occlusion the emerging part of them is a new
+  cluster while the vanishing part still carries the old object. Someone who walked out at a side
+  border is a candidate, for ``reenter_s``, for what comes in alone at that border.
 
 And, beyond the paper, for things that an occluder or the image border cuts into pieces:
 
@@ -38,7 +40,10 @@ And, beyond the paper, for things that an occluder or the image border cuts into
   at a side border with a matched one there. The object keeps only its largest piece's appearance,
   and its published track is the box around all its pieces;
 * **pieces joined again** (``absorb_pieces``): objects that vanish into a cluster (their last box
-  inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id.
+  inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id;
+* **parts coming off** (``continue_pieces``): an unmatched cluster inside one of the previous
+  frame's clusters, at its depth, and above or below that one's object's clusters of this frame,
+  keeps that object.
 """
 
 from __future__ import annotations
