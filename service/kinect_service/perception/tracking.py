@@ -787,8 +787,8 @@ class Tracker:
         # and what comes out whole is who it was a fragment of
         first = {k: o.first_seen for k, o in self._objects.items()} | {k: o.first_seen for k, (o, _s) in self._departed.items()}
         for _young, _d, i, old_id in sorted((first[old_id] >= young_after, d, i, old_id) for d, i, old_id in pairs):
-            if i in done_obs or ids[i] == old_id:
-                continue
+            if i in done_obs or ids[i] == old_id or (old_id not in self._objects and old_id not in self._departed):
+                continue  # (an old object that was itself young and has been folded into another)
             if old_id in done_old and (stacked is None or not any(stacked[i, k] for k in done_old[old_id])):
                 continue  # (another piece of the same thing, stacked on one folded into it, folds too)
             if p.reacquire and old_id == self.target and not self._views:
