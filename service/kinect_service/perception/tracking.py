@@ -516,9 +516,9 @@ class Tracker:
             # at its depth): the two are one thing entering the image
             matched = [k for k in range(n) if result[k] is not None]
             for j in range(n):
-                if result[j] is None and _at_side(observations[j].bbox, self.params):
+                if result[j] is None and _side(observations[j].bbox, self.params):
                     z = observations[j].centroid_m[2]
-                    k = next((k for k in matched if pieces[j, k] and _at_side(observations[k].bbox, self.params)
+                    k = next((k for k in matched if pieces[j, k] and _side(observations[k].bbox, self.params)
                               and abs(observations[k].centroid_m[2] - z) <= ENTERING_DEPTH_SHARE * z), None)
                     if k is not None:
                         result[j] = result[k]
@@ -739,11 +739,11 @@ class Tracker:
                 # coming in alone at a side border (not a piece of someone there): who walked out
                 # at that border may be back
                 back = [o for o, out in self._departed.values() if out == side and o.first_seen < newcomer.first_seen]
-                older += back
                 # and if only one walked out there at about this depth (forgotten or not), it is
                 # that one, whatever its first sliver looks like (an arm fits no whole view)
                 out_there = back + [o for o in older if o.id not in seen_now and o.seen >= p.tentative_seen
-                                    and o.appearances and _side(o.appearances[-1].bbox, p) == side and o not in back]
+                                    and o.appearances and _side(o.appearances[-1].bbox, p) == side]
+                older += back
                 z = observations[i].centroid_m[2]
                 at_depth = [o for o in out_there if abs(o.appearances[-1].centroid[2] - z) <= MOVED_ON_M]
                 if len(at_depth) == 1:
@@ -785,7 +785,8 @@ class Tracker:
         # an established object before a young one, however much better the young one fits: a young
         # object is mostly a fragment (the first piece of someone coming out from behind another),
         # and what comes out whole is who it was a fragment of
-        first = {k: o.first_seen for k, o in self._objects.items()} | {k: o.first_seen for k, (o, _s) in self._departed.items()}
+        first = {k: o.first_seen for k, o in self._objects.items()} | {k: o.first_seen for k, (o, _s) in self._departed.items()} \
+            if pairs else {}
         for _young, _d, i, old_id in sorted((first[old_id] >= young_after, d, i, old_id) for d, i, old_id in pairs):
             if i in done_obs or ids[i] == old_id or (old_id not in self._objects and old_id not in self._departed):
                 continue  # (an old object that was itself young and has been folded into another)
@@ -796,10 +797,11 @@ class Tracker:
             young_id = ids[i]
             if old_id in self._departed:  # back in at the border it walked out at
                 self._objects[old_id] = self._departed.pop(old_id)[0]
-                if self._departed_target == old_id and self.target is None:
-                    self.target = old_id
-                    log.info("target track %d came back", old_id)
-                self._departed_target = None if self._departed_target == old_id else self._departed_target
+                if self._departed_target == old_id:
+                    self._departed_target = None
+                    if self.target is None:
+                        self.target = old_id
+                        log.info("target track %d came back", old_id)
             self._fold(self._objects[young_id], self._objects[old_id])
             ids = [old_id if object_id == young_id else object_id for object_id in ids]
             done_obs.add(i)
@@ -977,27 +979,29 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5, dep
     """N×N: clusters stacked one above the other at one depth (within ``depth_m``), sharing at least
     ``across_share`` of the narrower one's width and overlapping by at most a quarter of the
     shorter one's height — a head above a body, legs below a torso an occluder cut off."""
-    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
-    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
-    across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
-    down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
+    boxes, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
-        & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) \
-        & (np.abs(depth[:, None] - depth[None, :]) <= depth_m)
+        & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: one box lying mostly (``ABSORB_SHARE``) inside the other at about its depth (within
     ``MOVED_ON_M``) — an arm or the far leg inside a person's silhouette, not someone beside them."""
+    boxes, across, down, apart = _pairwise(observations)
+    common = np.maximum(across, 0) * np.maximum(down, 0)
+    area = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
+    return (common >= ABSORB_SHARE * np.minimum(area[:, None], area[None, :])) & (apart <= MOVED_ON_M)
+
+
+def _pairwise(observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The boxes (N×4) and, N×N, how far each two overlap across and down, pixels (negative: a gap),
+    and how far apart their depths are, metres."""
     boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
     depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
     across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
     down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
-    common = np.maximum(across, 0) * np.maximum(down, 0)
-    area = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
-    inside = common >= ABSORB_SHARE * np.minimum(area[:, None], area[None, :])
-    return inside & (np.abs(depth[:, None] - depth[None, :]) <= MOVED_ON_M)
+    return boxes, across, down, np.abs(depth[:, None] - depth[None, :])
 
 
 def _split(observations: Sequence[Observation]) -> np.ndarray:
@@ -1048,10 +1052,6 @@ def _common_area(a: Any, b: Any) -> float:
 
 def _box_area(b: Any) -> float:
     return (b[2] - b[0]) * (b[3] - b[1])
-
-
-def _at_side(bbox: Any, p: TrackingParams) -> bool:
-    return bbox[0] <= 1 or bbox[2] >= p.width - 1
 
 
 def _side(bbox: Any, p: TrackingParams) -> int:
