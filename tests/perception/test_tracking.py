@@ -781,6 +781,12 @@ def test_a_piece_coming_off_keeps_its_object():
     # test_the_two_sides_of_a_person_a_passer_cuts_in_two_share_their_object)
 
 
+def _walking_out(k: int) -> tuple[int, int, int, int]:
+    """Frame k of someone walking out at the left border: their box shrinking against it."""
+    x1 = 200 - 8 * k
+    return (max(0, x1 - 90), 100, x1, 400)
+
+
 def _leave_and_return(params: TrackingParams, back_box, back_z: float = 2.0, away_s: float = 5.0,
                       select: bool = False) -> tuple[int, list[int], Tracker]:
     """Someone walks out at the left border (their box shrinking against it), stays out for
@@ -788,8 +794,7 @@ def _leave_and_return(params: TrackingParams, back_box, back_z: float = 2.0, awa
     tracker = Tracker(params)
     t = T0
     for k in range(20):
-        x1 = 200 - 8 * k
-        person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+        person = tracker.update([obs(_walking_out(k), 2.0)], t).ids[0]
         if select and k == 3:
             tracker.select_track(person)
         t += FRAME
@@ -823,8 +828,7 @@ def test_a_cluster_coming_in_beside_someone_at_the_border_is_not_taken_for_who_w
     tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0, share_pieces=False, continue_pieces=False))
     other, t = obs((0, 30, 30, 95), 2.1), T0
     for k in range(20):
-        x1 = 200 - 8 * k
-        person, first = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0), other], t).ids
+        person, first = tracker.update([obs(_walking_out(k), 2.0), other], t).ids
         t += FRAME
     for _ in range(5 * 30):
         assert tracker.update([other], t).ids == [first]
@@ -841,8 +845,7 @@ def test_pieces_walking_out_together_come_back_as_the_one_seen_most(monkeypatch)
                                          tentative_seen=5))  # (the legs, seen 6 times, are no passing fragment)
         t = T0
         for k in range(20):
-            x1 = 200 - 8 * k
-            person = tracker.update([obs((max(0, x1 - 90), 100, x1, 400), 2.0)], t).ids[0]
+            person = tracker.update([obs(_walking_out(k), 2.0)], t).ids[0]
             t += FRAME
         for _ in range(6):  # leaving: torso and legs apart
             ids = tracker.update([obs((0, 100, 25, 250), 2.0), obs((0, 300, 40, 400), 2.4)], t).ids
@@ -977,8 +980,7 @@ def test_the_first_sliver_of_someone_coming_back_in_where_they_walked_out_is_the
     tracker = Tracker(TrackingParams(reidentify_threshold=0.2))
     t = T0
     for k in range(20):
-        x1 = 200 - 8 * k
-        box = (max(0, x1 - 90), 100, x1, 400)
+        box = _walking_out(k)
         pair = tracker.update([obs(box, 2.0), obs(shifted(box, 0, 30), 2.2)], t).ids
         t += FRAME
     assert len(set(pair)) == 2
