@@ -399,7 +399,7 @@ class Service:
             # beyond the fixed schema: streams the USB controller has no bandwidth for, the work path's counters
             "errors": dict(self.capture.refused),
             "work": {"waiting": self.work.waiting(), "answered": self.work.answered, "unclaimed": self.unclaimed,
-                     "expired": self.work.expired},
+                     "expired": self.work.expired, "replaced": self._latest.replaced["depth"]},
         }
 
     def _status_loop(self) -> None:

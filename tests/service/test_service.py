@@ -49,7 +49,8 @@ def test_frames_arrive_as_sent_and_three_workers_share_them_with_none_lost():
             assert f.units == "disparity" and f.codec == "kdz"
         time.sleep(1.0)  # warm-up
         start = time.monotonic()
-        work_before = statuses.values()[-1]["work"]
+        before_status = statuses.values()[-1]
+        work_before = before_status["work"]
         time.sleep(8.0)
         steady = results.values(since=start)
         end = time.monotonic()
@@ -66,10 +67,16 @@ def test_frames_arrive_as_sent_and_three_workers_share_them_with_none_lost():
         assert all(len(w) == 1 for w in by_seq.values()), "a frame was processed by two workers"
         seqs = sorted(by_seq)
         assert len(seqs) >= 200
-        # a frame no worker was waiting for is dropped by design (unclaimed); every other one must arrive
+        # a frame no worker was waiting for is dropped by design (unclaimed), and so is one that a newer
+        # frame replaced before the publisher thread sent it or that the driver's queue dropped (latest
+        # wins; both counted): every other one must arrive
         missing = sorted(set(range(seqs[0], seqs[-1] + 1)) - set(seqs))
         unclaimed = work_after["unclaimed"] - work_before["unclaimed"]
-        assert len(missing) <= unclaimed + 1, f"frames lost between the service and the workers: {missing}"
+        replaced = work_after["replaced"] - work_before["replaced"]
+        dropped = statuses.values(since=end)[0]["frames_dropped"]["depth"] - before_status["frames_dropped"]["depth"]
+        assert len(missing) <= unclaimed + replaced + dropped + 1, \
+            f"frames lost between the service and the workers: {missing} (unclaimed {unclaimed}, replaced {replaced}, dropped {dropped})"
+        assert replaced + dropped <= 0.02 * len(seqs), f"{replaced} frames replaced and {dropped} dropped under a steady load"
         assert unclaimed <= 0.02 * len(seqs), f"{unclaimed} frames found no waiting worker under a steady load"
         shares = collections.Counter(w[0] for w in by_seq.values())
         assert set(shares) == {"sleep/w0", "sleep/w1", "sleep/w2"}
