@@ -987,3 +987,84 @@ def test_the_first_sliver_of_someone_coming_back_in_where_they_walked_out_is_the
     t += TICKS_PER_S
     tracker.update([], t - FRAME)
     assert tracker.update([obs(arm, 2.1)], t).ids[0] not in pair
+
+
+def test_pieces_touching_at_the_border_come_in_as_one_though_their_depths_differ():
+    """Someone coming in at the right border, cut by the edge between their torso and legs: the
+    torso, new, 0.16 m nearer than the legs (9 %, more than pieces entering may differ by), touches
+    the legs' top: one person. The same torso 36 px above the legs (a person above a crate's top)
+    is something else."""
+    def run(torso) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(reidentify=False))
+        legs = (600, 300, 640, 400)
+        first = _walk_in(tracker, legs, z=1.96)
+        return first, tracker.update([obs(legs, 1.96), obs(torso, 1.80, ellipse_mask())], T0 + 5 * FRAME).ids
+    first, ids = run((610, 100, 640, 296))
+    assert ids == [first, first]
+    first, ids = run((610, 100, 640, 264))
+    assert ids[0] == first and ids[1] != first
+
+
+def test_a_part_coming_off_continues_inside_the_box_around_the_objects_pieces(monkeypatch):
+    """A person in two stacked pieces; next frame the upper piece keeps them and the rest is one new
+    cluster reaching up beside it (an arm hanging by the legs: a third of the shorter one's height
+    overlaps the upper piece). It lies inside the box around both pieces of the frame before, though
+    in neither piece alone (74 % of it in the lower one): it keeps the person's object. Counting
+    only overlaps up to a quarter as above or below, it would be someone beside them."""
+    def run() -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(reidentify=False))
+        first = _walk_in(tracker, (200, 100, 300, 400))
+        assert tracker.update([obs((200, 100, 300, 250)), obs((202, 252, 300, 400))], T0 + 5 * FRAME).ids == [first, first]
+        return first, tracker.update([obs((200, 100, 300, 250)), obs((205, 200, 295, 400))], T0 + 6 * FRAME).ids
+    first, ids = run()
+    assert ids == [first, first]
+    monkeypatch.setattr(tracking, "CONTINUE_OVERLAP", 0.25)
+    first, ids = run()
+    assert ids[0] == first and ids[1] != first
+
+
+def test_of_two_clusters_fitting_someone_who_comes_back_the_whole_takes_them_not_the_piece(monkeypatch):
+    """A person seen whole, then only their legs (someone in front of them), then hidden for a second.
+    They come out as two new clusters side by side at their depth (a low match threshold: neither
+    matches them directly): the legs, which fit the last views best, and the larger rest of them,
+    which fits the whole views. The larger takes the person's id; by score alone the legs would."""
+    def run() -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(match_threshold=0.3, share_pieces=False, continue_pieces=False,
+                                         absorb_pieces=False))
+        t = T0
+        for _ in range(10):
+            person = tracker.update([obs((200, 100, 300, 400), 3.9)], t).ids[0]
+            t += FRAME
+        for k in range(1, 11):  # the person in front hides all but their legs
+            assert tracker.update([obs((200 + 5 * k, 100 + 20 * k, 300, 400), 3.9)], t).ids == [person]
+            t += FRAME
+        for _ in range(30):
+            tracker.update([], t)
+            t += FRAME
+        return person, tracker.update([obs((290, 300, 340, 400), 3.9), obs((150, 100, 248, 400), 3.9)], t).ids
+    person, ids = run()
+    assert ids[1] == person and ids[0] != person
+    monkeypatch.setattr(tracking, "_whole_first", lambda order, observations: order)
+    person, ids = run()
+    assert ids[0] == person
+
+
+def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_it():
+    """A crate hidden for a third of a second (a passer in front of it); a person's legs come out
+    0.44 m behind it with a box not far from the crate's (0.23 of the diagonal): at 1.25 per metre
+    of depth difference they are someone else; at 1.0 they fold into the crate."""
+    def run(weight: float) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(reidentify_depth_weight=weight, share_pieces=False, continue_pieces=False,
+                                         absorb_pieces=False))
+        t = T0
+        for _ in range(20):
+            crate = tracker.update([obs((0, 307, 63, 388), 3.36)], t).ids[0]
+            t += FRAME
+        for _ in range(10):
+            tracker.update([], t)
+            t += FRAME
+        return crate, tracker.update([obs((40, 200, 100, 388), 3.8)], t).ids
+    crate, ids = run(1.25)
+    assert ids != [crate]
+    crate, ids = run(1.0)
+    assert ids == [crate]

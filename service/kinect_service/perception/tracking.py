@@ -41,9 +41,9 @@ And, beyond the paper, for things that an occluder or the image border cuts into
   and its published track is the box around all its pieces;
 * **pieces joined again** (``absorb_pieces``): objects that vanish into a cluster (their last box
   inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id;
-* **parts coming off** (``continue_pieces``): an unmatched cluster inside one of the previous
-  frame's clusters, at its depth, and above or below that one's object's clusters of this frame,
-  keeps that object.
+* **parts coming off** (``continue_pieces``): an unmatched cluster inside an object's box of the
+  previous frame, at its depth, and above or below that object's clusters of this frame, keeps
+  that object.
 """
 
 from __future__ import annotations
@@ -97,6 +97,12 @@ SHARE_ACROSS = 0.25
 #: (not a cluster at the image border: cut by it, its shape says too little)
 ON_PIECE = 0.3
 ONCE_SIZE = 0.7
+#: pieces entering at a side border that touch (a vertical gap of at most this many pixels: the edge
+#: between a torso and its legs) need only be within ``STACKED_M`` in depth
+ENTERING_TOUCH_PX = 8
+#: a part coming off may overlap the object's other clusters by this share of the shorter one's
+#: height and still count as above or below them (an arm hanging beside the legs)
+CONTINUE_OVERLAP = 0.5
 
 
 class SelectionError(LookupError):
@@ -153,9 +159,9 @@ class TrackingParams:
             side border at depths within 4 %; the object keeps its largest piece's appearance.
         continue_pieces: a cluster that comes off another (a part of it, or what is left of someone
             walking out of the image) keeps that one's object: an unmatched cluster lying mostly
-            (``ABSORB_SHARE``) inside the box of one of the previous frame's clusters, at its depth
-            (``STACKED_M``), and above or below the object's other clusters in this frame (never
-            beside them: two people who stood as one and part are two).
+            (``ABSORB_SHARE``) inside an object's box of the previous frame (around its clusters at
+            this one's depth, ``STACKED_M``), and above or below the object's other clusters in this
+            frame (never beside them: two people who stood as one and part are two).
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
@@ -192,7 +198,7 @@ class TrackingParams:
     reidentify: bool = True
     reidentify_s: float = 1.0
     reidentify_threshold: float = 0.7
-    reidentify_depth_weight: float = 1.0
+    reidentify_depth_weight: float = 1.25
     reidentify_m: float = 0.7
     reidentify_overlap_s: float = 0.2
     reenter_s: float | None = 30.0
@@ -513,13 +519,12 @@ class Tracker:
                         choice[j] = best(j, taken)
         if share:
             # an unmatched piece coming in at a side border with a matched one (above or below it,
-            # at its depth): the two are one thing entering the image
+            # at its depth, or touching it within STACKED_M): the two are one thing entering the image
             matched = [k for k in range(n) if result[k] is not None]
             for j in range(n):
                 if result[j] is None and _side(observations[j].bbox, self.params):
-                    z = observations[j].centroid_m[2]
                     k = next((k for k in matched if pieces[j, k] and _side(observations[k].bbox, self.params)
-                              and abs(observations[k].centroid_m[2] - z) <= ENTERING_DEPTH_SHARE * z), None)
+                              and _entering_together(observations[j], observations[k])), None)
                     if k is not None:
                         result[j] = result[k]
         if self.params.continue_pieces:
@@ -527,21 +532,27 @@ class Tracker:
         return result
 
     def _continue_pieces(self, observations: Sequence[Observation], result: list[int | None]) -> None:
-        """A part coming off: an unmatched cluster lying mostly (``ABSORB_SHARE``) inside the box of
-        one of the previous frame's clusters, at its depth (within ``STACKED_M``), is a piece of
-        that cluster's object and takes it (of several, the one it lies most inside), if it lies
-        above or below the object's other clusters in this frame, not beside them. Smaller pieces
-        keep no appearance to be matched by, and a piece that broke off a whole matches the
+        """A part coming off: an unmatched cluster lying mostly (``ABSORB_SHARE``) inside an
+        object's box of the previous frame — the box around its clusters at this one's depth (within
+        ``STACKED_M``) — is a piece of that object and takes it (of several, the one it lies most
+        inside), if it lies above or below the object's other clusters in this frame (overlapping
+        them by at most ``CONTINUE_OVERLAP`` of the shorter one's height), not beside them. Smaller
+        pieces keep no appearance to be matched by, and a piece that broke off a whole matches the
         whole's appearances badly."""
         if not self._pieces or None not in result:
             return
-        stacked = _stacked(observations, SHARE_ACROSS, math.inf)
+        stacked = _stacked(observations, SHARE_ACROSS, math.inf, CONTINUE_OVERLAP)
         for j, obs in enumerate(observations):
             if result[j] is not None:
                 continue
             own = max(_box_area(obs.bbox), 1.0)
-            fits = [(_common_area(obs.bbox, box) / own, object_id) for box, z, object_id in self._pieces
-                    if object_id in self._objects and abs(z - obs.centroid_m[2]) <= STACKED_M]
+            # each object's box in the previous frame, around its clusters at this one's depth
+            boxes: dict[int, list[float]] = {}
+            for box, z, object_id in self._pieces:
+                if object_id in self._objects and abs(z - obs.centroid_m[2]) <= STACKED_M:
+                    b = boxes.setdefault(object_id, list(box))
+                    b[:] = [min(b[0], box[0]), min(b[1], box[1]), max(b[2], box[2]), max(b[3], box[3])]
+            fits = [(_common_area(obs.bbox, box) / own, object_id) for object_id, box in boxes.items()]
             # not beside the object's clusters of this frame (two people who stood as one and part)
             fits = [f for f in fits if f[0] >= ABSORB_SHARE
                     and all(stacked[j, k] for k, owner in enumerate(result) if owner == f[1])]
@@ -703,7 +714,9 @@ class Tracker:
         older object was seen may be long: the radius stands in for it); the pairs below
         ``reidentify_threshold`` are taken greedily, those with an established older object (seen
         first more than ``reidentify_s`` ago) before those with a young one, each by increasing
-        score; each object once (but new objects stacked one above the other fold together).
+        score, except that of several clusters fitting one older object at one depth the largest
+        goes first (:func:`_whole_first`); each object once (but new objects stacked one above the
+        other fold together).
         """
         p = self.params
         young_after = now - p.reidentify_s * TICKS_PER_S
@@ -787,7 +800,8 @@ class Tracker:
         # and what comes out whole is who it was a fragment of
         first = {k: o.first_seen for k, o in self._objects.items()} | {k: o.first_seen for k, (o, _s) in self._departed.items()} \
             if pairs else {}
-        for _young, _d, i, old_id in sorted((first[old_id] >= young_after, d, i, old_id) for d, i, old_id in pairs):
+        order = _whole_first(sorted((first[old_id] >= young_after, d, i, old_id) for d, i, old_id in pairs), observations)
+        for _young, _d, i, old_id in order:
             if i in done_obs or ids[i] == old_id or (old_id not in self._objects and old_id not in self._departed):
                 continue  # (an old object that was itself young and has been folded into another)
             if old_id in done_old and (stacked is None or not any(stacked[i, k] for k in done_old[old_id])):
@@ -975,14 +989,15 @@ class Tracker:
                     obj.apart = True
 
 
-def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M) -> np.ndarray:
+def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
+             overlap_share: float = 0.25) -> np.ndarray:
     """N×N: clusters stacked one above the other at one depth (within ``depth_m``), sharing at least
-    ``across_share`` of the narrower one's width and overlapping by at most a quarter of the
+    ``across_share`` of the narrower one's width and overlapping by at most ``overlap_share`` of the
     shorter one's height — a head above a body, legs below a torso an occluder cut off."""
     boxes, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
-        & (down <= 0.25 * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
+        & (down <= overlap_share * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
@@ -1021,6 +1036,35 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
+
+
+def _entering_together(a: Observation, b: Observation) -> bool:
+    """Whether two stacked pieces at a side border are one thing coming in: their depths within
+    ``ENTERING_DEPTH_SHARE`` of ``a``'s, or, when they touch (a vertical gap of at most
+    ``ENTERING_TOUCH_PX``: the edge between a torso and its legs), within ``STACKED_M``."""
+    z, apart = a.centroid_m[2], abs(a.centroid_m[2] - b.centroid_m[2])
+    gap = max(a.bbox[1], b.bbox[1]) - min(a.bbox[3], b.bbox[3])
+    return apart <= ENTERING_DEPTH_SHARE * z or (apart <= STACKED_M and gap <= ENTERING_TOUCH_PX)
+
+
+def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
+        -> list[tuple[bool, float, int, int]]:
+    """Re-identification's pairs (young, score, cluster, old object), sorted, reordered so that
+    of the clusters fitting one old object at the depth of its best-fitting one, the largest comes
+    first: the whole of someone coming out from behind another, not a piece of them (a leg fits a
+    piece of them as well). Old objects keep the order of their best pairs."""
+    if len(order) < 2:
+        return order
+    lead: dict[int, tuple[bool, float, int, int]] = {}
+    for pair in order:
+        lead.setdefault(pair[3], pair)
+
+    def rank(pair: tuple[bool, float, int, int]) -> tuple[bool, float, int, float, float]:
+        _young, d, i, old_id = pair
+        young, best, k, _old = lead[old_id]
+        at_depth = abs(observations[i].centroid_m[2] - observations[k].centroid_m[2]) <= STACKED_M
+        return young, best, old_id, -float(observations[i].area) if at_depth else 0.0, d
+    return sorted(order, key=rank)
 
 
 def _seen_at_depth(obj: _Object, z: float) -> bool:
