@@ -80,7 +80,7 @@ def test_a_far_away_cluster_starts_a_new_object():
 
 
 def test_one_object_gets_at_most_one_cluster_per_frame_as_in_the_paper():
-    tracker = Tracker(TrackingParams(reidentify=False, share_pieces=False, continue_pieces=False))
+    tracker = Tracker(TrackingParams(reidentify=False, share_pieces=False, continue_pieces=False, join_pieces=False))
     box = (200, 100, 300, 400)
     first = None
     for k in range(5):
@@ -404,7 +404,7 @@ def test_the_early_stop_gives_the_same_matches_as_an_exhaustive_search(seed):
     rng = np.random.default_rng(seed)
     # large history, nothing forgotten: an object's appearances are all the clusters it was given
     params = TrackingParams(history=1000, forget_s=1000.0, tentative_seen=1, reidentify=False, inherit_target=False,
-                            share_pieces=False, absorb_pieces=False,
+                            share_pieces=False, absorb_pieces=False, join_pieces=False,
                             tau_s=float(rng.uniform(0.3, 3.0)), match_threshold=float(rng.uniform(0.3, 1.2)),
                             position_weight=float(rng.choice([0.0, 1.0])),
                             gate_m=None if seed % 3 == 0 else 0.5)
@@ -567,7 +567,7 @@ def test_tracking_params_from_mapping_refuses_unknown_keys():
     ("reidentify", 1), ("inherit_target", None), ("position_weight", -0.1), ("position_weight", math.nan),
     ("position_weight", False), ("merge_hold_s", 0), ("merge_growth", 1.0), ("merge_growth", 0.5),
     ("reidentify_m", 0), ("reidentify_threshold", -1), ("reidentify_s", "1"), ("reenter_s", 0), ("reenter_s", math.inf),
-    ("continue_pieces", "yes"), ("continue_pieces", None), ("reidentify_depth_weight", -0.1),
+    ("continue_pieces", "yes"), ("continue_pieces", None), ("join_pieces", 1), ("reidentify_depth_weight", -0.1),
     ("reidentify_depth_weight", math.inf),
 ])
 def test_tracking_params_refuse_bad_values_naming_the_field(name, value):
@@ -1068,3 +1068,29 @@ def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_i
     assert ids != [crate]
     crate, ids = run(1.0)
     assert ids == [crate]
+
+
+def test_two_objects_seen_touching_one_above_the_other_are_joined_into_the_older():
+    """A person's legs, cut from their torso by an occluder's edge, start an object of their own (no
+    sharing or continuing here). Touching the torso's piece at its depth, they are a piece of the
+    person: the person's id takes them. 36 px below the torso (a crate below a person coming in)
+    or after the two were seen side by side for half a second, they stay apart."""
+    def run(legs, join: bool = True, beside_first: bool = False) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, join_pieces=join))
+        t = T0
+        for _ in range(10):
+            person = tracker.update([obs((200, 100, 300, 400))], t).ids[0]
+            t += FRAME
+        if beside_first:
+            for _ in range(15):
+                tracker.update([obs((200, 100, 300, 250)), obs(shifted(legs, 115), 2.05, ellipse_mask())], t)
+                t += FRAME
+        return person, tracker.update([obs((200, 100, 300, 250)), obs(legs, 2.05, ellipse_mask())], t).ids
+    person, ids = run((205, 254, 295, 400))
+    assert ids == [person, person]
+    person, ids = run((205, 254, 295, 400), join=False)
+    assert ids[0] == person and ids[1] != person
+    person, ids = run((205, 286, 295, 400))
+    assert ids[0] == person and ids[1] != person
+    person, ids = run((205, 254, 295, 400), beside_first=True)
+    assert ids[0] == person and ids[1] != person

@@ -43,7 +43,9 @@ And, beyond the paper, for things that an occluder or the image border cuts into
   inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id;
 * **parts coming off** (``continue_pieces``): an unmatched cluster inside an object's box of the
   previous frame, at its depth, and above or below that object's clusters of this frame, keeps
-  that object.
+  that object;
+* **pieces seen touching join** (``join_pieces``): two objects whose clusters touch one above the
+  other at one depth, never seen beside each other, are one: the younger folds into the older.
 """
 
 from __future__ import annotations
@@ -97,9 +99,10 @@ SHARE_ACROSS = 0.25
 #: (not a cluster at the image border: cut by it, its shape says too little)
 ON_PIECE = 0.3
 ONCE_SIZE = 0.7
-#: pieces entering at a side border that touch (a vertical gap of at most this many pixels: the edge
-#: between a torso and its legs) need only be within ``STACKED_M`` in depth
-ENTERING_TOUCH_PX = 8
+#: two boxes one above the other touch when the vertical gap between them is at most this many pixels
+#: (the edge between a torso and its legs); pieces entering at a side border that touch need only be
+#: within ``STACKED_M`` in depth
+TOUCH_PX = 8
 #: a part coming off may overlap the object's other clusters by this share of the shorter one's
 #: height and still count as above or below them (an arm hanging beside the legs)
 CONTINUE_OVERLAP = 0.5
@@ -162,6 +165,10 @@ class TrackingParams:
             (``ABSORB_SHARE``) inside an object's box of the previous frame (around its clusters at
             this one's depth, ``STACKED_M``), and above or below the object's other clusters in this
             frame (never beside them: two people who stood as one and part are two).
+        join_pieces: two objects whose clusters touch one above the other at one depth (a vertical
+            gap of at most ``TOUCH_PX``, overlapping by at most ``CONTINUE_OVERLAP`` of the shorter
+            one's height, depths within ``STACKED_M``), never seen beside each other for longer than
+            ``reidentify_overlap_s``, are pieces of one thing: the younger is folded into the older.
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
@@ -217,6 +224,7 @@ class TrackingParams:
     reacquire_views: int = 30
     share_pieces: bool = True
     continue_pieces: bool = True
+    join_pieces: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.reidentify_overlap_s, bool) or not isinstance(self.reidentify_overlap_s, int | float) \
@@ -240,7 +248,8 @@ class TrackingParams:
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
         if not self.merge_growth > 1:
             raise ValueError(f"merge_growth must be a ratio > 1, got {self.merge_growth!r}")
-        for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces", "continue_pieces"):
+        for name in ("reidentify", "reidentify_motion", "absorb_pieces", "inherit_target", "reacquire", "share_pieces",
+                     "continue_pieces", "join_pieces"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
 
@@ -334,6 +343,7 @@ class Tracker:
         self._last: FrameTracks | None = None
         self.reidentified = 0  # new objects folded into older ones
         self.absorbed = 0  # pieces that ended in the whole they were part of
+        self.joined = 0  # objects folded into another they were seen touching
         self.held = 0  # clusters taken for merges of several objects
         self.inherited = 0  # times the target moved on to a larger cluster covering it
         self._selected_at: int | None = None  # device time of the last selection
@@ -386,6 +396,8 @@ class Tracker:
             ids = self._reidentify(list(observations), shapes, ids, timestamp)
         if p.absorb_pieces and previous is not None:
             ids = self._absorb(observations, ids, previous)
+        if p.join_pieces and len(ids) > 1:
+            ids = self._join(observations, ids)
         if p.inherit_target and self.target is not None and self._selected_at is not None \
                 and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
             self._inherit_target(observations, ids, timestamp)
@@ -861,6 +873,24 @@ class Tracker:
             self.absorbed += len(pieces)
         return ids
 
+    def _join(self, observations: Sequence[Observation], ids: list[int]) -> list[int]:
+        """Pieces seen touching join: two objects whose clusters touch one above the other
+        (:func:`_touching`) at one depth, and that were never seen beside each other for longer than
+        ``reidentify_overlap_s``, are pieces of one thing — the younger is folded into the older,
+        which keeps its id. (A torso and legs an occluder's edge cut apart, each matched to an object
+        of its own since; left alone, the person's id would change whenever the other piece becomes
+        the larger.)"""
+        overlap = self.params.reidentify_overlap_s * TICKS_PER_S
+        for i, j in zip(*np.nonzero(np.triu(_touching(observations), 1))):
+            a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
+            if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
+                continue
+            old, young = (a, b) if a.first_seen <= b.first_seen else (b, a)
+            self._fold(young, old)
+            self.joined += 1
+            ids = [old.id if k == young.id else k for k in ids]
+        return ids
+
     def _drop(self, piece: _Object, keeper: _Object) -> None:
         """``piece`` was a part of ``keeper``: it ends, what it was is the keeper's."""
         del self._objects[piece.id]
@@ -1000,6 +1030,16 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5, dep
         & (down <= overlap_share * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
 
 
+def _touching(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: clusters one above the other that touch (a vertical gap of at most ``TOUCH_PX``, an
+    overlap of at most ``CONTINUE_OVERLAP`` of the shorter one's height), sharing at least
+    ``SHARE_ACROSS`` of the narrower one's width, at depths within ``STACKED_M``."""
+    boxes, across, down, apart = _pairwise(observations)
+    width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    return (across >= SHARE_ACROSS * np.minimum(width[:, None], width[None, :])) & (down >= -TOUCH_PX) \
+        & (down <= CONTINUE_OVERLAP * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M)
+
+
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: one box lying mostly (``ABSORB_SHARE``) inside the other at about its depth (within
     ``MOVED_ON_M``) — an arm or the far leg inside a person's silhouette, not someone beside them."""
@@ -1041,10 +1081,10 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
 def _entering_together(a: Observation, b: Observation) -> bool:
     """Whether two stacked pieces at a side border are one thing coming in: their depths within
     ``ENTERING_DEPTH_SHARE`` of ``a``'s, or, when they touch (a vertical gap of at most
-    ``ENTERING_TOUCH_PX``: the edge between a torso and its legs), within ``STACKED_M``."""
+    ``TOUCH_PX``: the edge between a torso and its legs), within ``STACKED_M``."""
     z, apart = a.centroid_m[2], abs(a.centroid_m[2] - b.centroid_m[2])
     gap = max(a.bbox[1], b.bbox[1]) - min(a.bbox[3], b.bbox[3])
-    return apart <= ENTERING_DEPTH_SHARE * z or (apart <= STACKED_M and gap <= ENTERING_TOUCH_PX)
+    return apart <= ENTERING_DEPTH_SHARE * z or (apart <= STACKED_M and gap <= TOUCH_PX)
 
 
 def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
