@@ -989,22 +989,6 @@ def test_the_first_sliver_of_someone_coming_back_in_where_they_walked_out_is_the
     assert tracker.update([obs(arm, 2.1)], t).ids[0] not in pair
 
 
-def test_pieces_touching_at_the_border_come_in_as_one_though_their_depths_differ():
-    """Someone coming in at the right border, cut by the edge between their torso and legs: the
-    torso, new, 0.16 m nearer than the legs (9 %, more than pieces entering may differ by), touches
-    the legs' top: one person. The same torso 36 px above the legs (a person above a crate's top)
-    is something else."""
-    def run(torso) -> tuple[int, list[int]]:
-        tracker = Tracker(TrackingParams(reidentify=False))
-        legs = (600, 300, 640, 400)
-        first = _walk_in(tracker, legs, z=1.96)
-        return first, tracker.update([obs(legs, 1.96), obs(torso, 1.80, ellipse_mask())], T0 + 5 * FRAME).ids
-    first, ids = run((610, 100, 640, 296))
-    assert ids == [first, first]
-    first, ids = run((610, 100, 640, 264))
-    assert ids[0] == first and ids[1] != first
-
-
 def test_a_part_coming_off_continues_inside_the_box_around_the_objects_pieces(monkeypatch):
     """A person in two stacked pieces; next frame the upper piece keeps them and the rest is one new
     cluster reaching up beside it (an arm hanging by the legs: a third of the shorter one's height

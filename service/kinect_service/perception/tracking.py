@@ -100,8 +100,7 @@ SHARE_ACROSS = 0.25
 ON_PIECE = 0.3
 ONCE_SIZE = 0.7
 #: two boxes one above the other touch when the vertical gap between them is at most this many pixels
-#: (the edge between a torso and its legs); pieces entering at a side border that touch need only be
-#: within ``STACKED_M`` in depth
+#: (the edge between a torso and its legs)
 TOUCH_PX = 8
 #: a part coming off may overlap the object's other clusters by this share of the shorter one's
 #: height and still count as above or below them (an arm hanging beside the legs)
@@ -531,12 +530,13 @@ class Tracker:
                         choice[j] = best(j, taken)
         if share:
             # an unmatched piece coming in at a side border with a matched one (above or below it,
-            # at its depth, or touching it within STACKED_M): the two are one thing entering the image
+            # at its depth): the two are one thing entering the image
             matched = [k for k in range(n) if result[k] is not None]
             for j in range(n):
                 if result[j] is None and _side(observations[j].bbox, self.params):
+                    z = observations[j].centroid_m[2]
                     k = next((k for k in matched if pieces[j, k] and _side(observations[k].bbox, self.params)
-                              and _entering_together(observations[j], observations[k])), None)
+                              and abs(observations[k].centroid_m[2] - z) <= ENTERING_DEPTH_SHARE * z), None)
                     if k is not None:
                         result[j] = result[k]
         if self.params.continue_pieces:
@@ -1076,15 +1076,6 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
-
-
-def _entering_together(a: Observation, b: Observation) -> bool:
-    """Whether two stacked pieces at a side border are one thing coming in: their depths within
-    ``ENTERING_DEPTH_SHARE`` of ``a``'s, or, when they touch (a vertical gap of at most
-    ``TOUCH_PX``: the edge between a torso and its legs), within ``STACKED_M``."""
-    z, apart = a.centroid_m[2], abs(a.centroid_m[2] - b.centroid_m[2])
-    gap = max(a.bbox[1], b.bbox[1]) - min(a.bbox[3], b.bbox[3])
-    return apart <= ENTERING_DEPTH_SHARE * z or (apart <= STACKED_M and gap <= TOUCH_PX)
 
 
 def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
