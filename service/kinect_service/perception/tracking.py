@@ -1020,24 +1020,22 @@ class Tracker:
 
 
 def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
-             overlap_share: float = 0.25) -> np.ndarray:
+             overlap_share: float = 0.25, gap_px: float = math.inf) -> np.ndarray:
     """N×N: clusters stacked one above the other at one depth (within ``depth_m``), sharing at least
-    ``across_share`` of the narrower one's width and overlapping by at most ``overlap_share`` of the
-    shorter one's height — a head above a body, legs below a torso an occluder cut off."""
+    ``across_share`` of the narrower one's width, overlapping by at most ``overlap_share`` of the
+    shorter one's height and apart by at most ``gap_px`` — a head above a body, legs below a torso
+    an occluder cut off."""
     boxes, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-    return (across >= across_share * np.minimum(width[:, None], width[None, :])) \
+    return (across >= across_share * np.minimum(width[:, None], width[None, :])) & (down >= -gap_px) \
         & (down <= overlap_share * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
 
 
 def _touching(observations: Sequence[Observation]) -> np.ndarray:
-    """N×N: clusters one above the other that touch (a vertical gap of at most ``TOUCH_PX``, an
-    overlap of at most ``CONTINUE_OVERLAP`` of the shorter one's height), sharing at least
-    ``SHARE_ACROSS`` of the narrower one's width, at depths within ``STACKED_M``."""
-    boxes, across, down, apart = _pairwise(observations)
-    width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-    return (across >= SHARE_ACROSS * np.minimum(width[:, None], width[None, :])) & (down >= -TOUCH_PX) \
-        & (down <= CONTINUE_OVERLAP * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M)
+    """N×N: stacked clusters that touch (a vertical gap of at most ``TOUCH_PX``, an overlap of at most
+    ``CONTINUE_OVERLAP`` of the shorter one's height, ``SHARE_ACROSS`` of the narrower one's width
+    in common, depths within ``STACKED_M``)."""
+    return _stacked(observations, SHARE_ACROSS, STACKED_M, CONTINUE_OVERLAP, TOUCH_PX)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
