@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from depth_codecs.holes import propagate
 from kinect_driver.depth import Calibration, depth_to_points
 from kinect_service.perception.clusters import (
     MASK_SIZE,
+    STAGES,
     DetectionParams,
     Intrinsics,
     detect,
@@ -92,8 +95,10 @@ def test_edge_thresholds_are_depth_jumps_whatever_the_frames_depth_range():
 
 def test_byte_propagation_is_depth_codecs_propagate():
     rng = np.random.default_rng(4)
-    for _ in range(100):
+    for i in range(100):
         h, w = rng.integers(1, 40, 2)
+        if i % 10 == 0:  # taller than one strip, and a part strip
+            h = rng.integers(65, 200)
         a = rng.integers(0, 256, (h, w)).astype(np.uint8)
         a[rng.random((h, w)) < rng.random()] = 0
         assert np.array_equal(propagate_bytes(a), propagate(a, hole=0))
@@ -193,6 +198,38 @@ def test_the_floor_band_follows_the_floor_whatever_the_cameras_pitch(pitch_deg):
     assert band[height < 0.04].all()
     assert not band[height > 0.06].any()
     assert band[post & (height < 0.04)].any() and not band[post & (height > 0.06)].any()
+
+
+def test_detection_times_each_stage_without_changing_what_it_finds():
+    m = floor_scene()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    timed = detect(m, K, timings=timings)
+    wall_s = time.perf_counter() - t0
+    assert set(timings) == set(STAGES)
+    assert all(v >= 0 for v in timings.values()) and sum(timings.values()) <= wall_s
+    plain = detect(m, K)
+    assert np.array_equal(timed.labels, plain.labels) and [c.bbox for c in timed.clusters] == [c.bbox for c in plain.clusters]
+    first = dict(timings)
+    detect(m, K, timings=timings)  # a second frame adds to the same dict
+    assert all(timings[k] >= first[k] for k in STAGES) and sum(timings.values()) > sum(first.values())
+    without_floor = {}
+    detect(m, K, DetectionParams(floor_deg=None), timings=without_floor)
+    assert set(without_floor) == set(STAGES) - {"horizontal", "floor_band"}
+
+
+@pytest.mark.parametrize("pitch_deg", [-20.0, 12.0])
+def test_horizontal_surfaces_are_level_along_the_cameras_pitch(pitch_deg):
+    m = pitched_floor(pitch_deg)
+    t = np.radians(pitch_deg)
+    v = (np.arange(H)[:, None] - K.cy) / K.fy * np.ones((1, W))
+    floor = (-np.cos(t) * v + np.sin(t) < 0) & (m < 5.5)  # rays that meet the floor before the wall
+    floor[:, :3] = floor[:, -3:] = False
+    wall = m > 6.0 - 1e-3
+    wall[:3] = wall[-3:] = False
+    told = horizontal_surfaces(m, K, 8.0, tilt_deg=pitch_deg)
+    assert told[floor].mean() > 0.95 and not told[wall].any()
+    assert floor.sum() > 5000 and horizontal_surfaces(m, K, 8.0)[floor].mean() < 0.05  # a 12-20° slope
 
 
 def test_a_desk_with_things_under_it_is_no_floor():

@@ -12,7 +12,7 @@ from types import ModuleType
 
 __all__ = ["NAMES", "emit", "load"]
 
-NAMES = ("driver", "codecs", "emulator", "service", "viewer", "laser", "base")
+NAMES = ("driver", "codecs", "emulator", "perception", "service", "viewer", "laser", "base")
 
 
 def load(name: str) -> ModuleType | None:

@@ -29,6 +29,7 @@ construction) and its mask scaled to 32×32 for the tracker's shape comparison.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -38,6 +39,7 @@ import numpy as np
 __all__ = [
     "MASK_SIZE",
     "SOBEL_STEP_GAIN",
+    "STAGES",
     "Cluster",
     "Detection",
     "DetectionParams",
@@ -61,6 +63,7 @@ FLOOR_SLAB_M = 0.05  # the points within this of the lowest full bin are fitted
 FLOOR_FIT_POINTS = 1000  # at most
 FLOOR_BELOW_M = 0.1  # points this far below the plane are not noise: they are under it
 FLOOR_UNDER_SHARE = 0.02  # more of the image than this under it, and it is no floor
+STRIP_ROWS = 64  # rows per strip of the per-pixel arithmetic (:func:`horizontal_surfaces`, :func:`propagate_bytes`)
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,11 +233,18 @@ def propagate_bytes(image: np.ndarray) -> np.ndarray:
     """
     if image.dtype != np.uint8 or image.ndim != 2:
         raise ValueError(f"expected a 2-D uint8 image, got {image.dtype} of shape {image.shape}")
-    columns = _column_keys(image.shape[1])
-    key = columns + image
-    key *= image != 0
-    np.maximum.accumulate(key, axis=1, out=key)
-    out = (key & 0xFF).astype(np.uint8)
+    height, width = image.shape
+    columns = _column_keys(width)
+    out = np.empty_like(image)
+    key = np.empty((min(STRIP_ROWS, height), width), np.int32)
+    for r0 in range(0, height, STRIP_ROWS):  # in strips, in place: half the time of whole-image temporaries
+        rows = image[r0:r0 + STRIP_ROWS]
+        k = key[:len(rows)]
+        np.add(columns, rows, out=k)
+        k[rows == 0] = 0
+        np.maximum.accumulate(k, axis=1, out=k)
+        np.bitwise_and(k, 0xFF, out=k)
+        out[r0:r0 + STRIP_ROWS] = k
     lead = np.flatnonzero(image[:, 0] == 0)  # rows that start with a hole
     if lead.size:
         flipped = image[lead, ::-1]
@@ -242,7 +252,7 @@ def propagate_bytes(image: np.ndarray) -> np.ndarray:
         right *= flipped != 0
         np.maximum.accumulate(right, axis=1, out=right)
         rows = out[lead]
-        before = key[lead] == 0
+        before = rows == 0  # no value to the left (every value is ≥ 1)
         rows[before] = (right[:, ::-1] & 0xFF)[before]
         out[lead] = rows
     return out
@@ -259,7 +269,7 @@ def _column_keys(width: int) -> np.ndarray:
 
 
 def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams | None = None, *,
-           keep_stages: bool = False) -> Detection:
+           keep_stages: bool = False, timings: dict[str, float] | None = None) -> Detection:
     """The clusters of one depth frame.
 
     Args:
@@ -267,6 +277,8 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
         intrinsics: for the clusters' 3-D centroids.
         params: the detection parameters (defaults: :class:`DetectionParams`).
         keep_stages: also return the intermediate images (for overlays and debugging).
+        timings: if given, each stage's seconds are added to it under the keys of :data:`STAGES`
+            (for ``kinectd bench perception``).
 
     Raises:
         ValueError: not a 2-D float array.
@@ -274,32 +286,41 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     params = params or DetectionParams()
     if metres.ndim != 2 or metres.dtype.kind != "f":
         raise ValueError(f"metres must be a 2-D float array, got {metres.dtype} of shape {metres.shape}")
+    clock = _StageClock(timings)
     metres = np.asarray(metres, dtype=np.float32)
     remapped, lo, hi, alpha = _remap(metres)
+    clock.lap("remap")
     filled = propagate_bytes(remapped)
+    clock.lap("holes")
     gain = SOBEL_STEP_GAIN * alpha
     edges = cv2.Canny(filled, gain * params.edge_low_m, gain * params.edge_high_m, L2gradient=True)
     if params.jump_m is not None and alpha > 0:
         edges = edges | _jumps(filled, alpha * params.jump_m)
+    clock.lap("edges")
     kept = cv2.bitwise_not(edges)
     if params.thicken > 1:
         kept = cv2.erode(kept, np.ones((params.thicken, params.thicken), np.uint8))
     foreground = cv2.min(kept, remapped)  # 0 on (thick) edges and on no-reading pixels
+    clock.lap("foreground")
     floor = None
     if params.floor_deg is not None:
         floor = horizontal_surfaces(metres, intrinsics, params.floor_deg, params.tilt_deg)
+        clock.lap("horizontal")
         if params.floor_band_m is not None:
             band = floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
             if band is not None:
                 floor |= band
         foreground[floor] = 0
+        clock.lap("floor_band")
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
                                                                    ltype=cv2.CV_32S)
     if params.merge_m is not None:
         labels, stats, centroids = _merge(labels, stats, centroids, metres, params)
+    clock.lap("components")
     keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= params.min_area)
     keep = keep[keep > 0]  # component 0 is the background (edges and no-reading pixels)
     clusters = [_describe(int(k), stats[k], centroids[k], labels, metres, intrinsics) for k in keep]
+    clock.lap("describe")
     stages = None
     if keep_stages:
         stages = {"remapped": remapped, "filled": filled, "edges": edges, "foreground": foreground}
@@ -308,16 +329,36 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     return Detection(clusters, labels, lo, hi, alpha, stages)
 
 
+#: the stages :func:`detect` times, in order
+STAGES = ("remap", "holes", "edges", "foreground", "horizontal", "floor_band", "components", "describe")
+
+
+class _StageClock:
+    """Adds each stage's seconds to a dict; does nothing without one."""
+
+    __slots__ = ("_last", "_timings")
+
+    def __init__(self, timings: dict[str, float] | None) -> None:
+        self._timings = timings
+        self._last = time.perf_counter() if timings is not None else 0.0
+
+    def lap(self, stage: str) -> None:
+        if self._timings is not None:
+            now = time.perf_counter()
+            self._timings[stage] = self._timings.get(stage, 0.0) + now - self._last
+            self._last = now
+
+
 def _jumps(filled: np.ndarray, step: float) -> np.ndarray:
     """255 on both pixels of every horizontal or vertical neighbour pair whose bytes differ by more
     than ``step``."""
+    dx = cv2.compare(cv2.absdiff(filled[:, 1:], filled[:, :-1]), step, cv2.CMP_GT)  # 255 where it jumps
+    dy = cv2.compare(cv2.absdiff(filled[1:], filled[:-1]), step, cv2.CMP_GT)
     out = np.zeros(filled.shape, np.uint8)
-    dx = cv2.absdiff(filled[:, 1:], filled[:, :-1]) > step
-    dy = cv2.absdiff(filled[1:], filled[:-1]) > step
-    out[:, 1:][dx] = 255
-    out[:, :-1][dx] = 255
-    out[1:][dy] = 255
-    out[:-1][dy] = 255
+    out[:, 1:] = dx
+    out[:, :-1] |= dx
+    out[1:] |= dy
+    out[:-1] |= dy
     return out
 
 
@@ -410,22 +451,42 @@ def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: flo
     and their neighbours (NaN gradients) are never horizontal.
     """
     h, w = metres.shape
-    f = 0.5 * (intrinsics.fx + intrinsics.fy)
+    f = np.float32(-0.5 * (intrinsics.fx + intrinsics.fy))
     zu = cv2.Sobel(metres, cv2.CV_32F, 1, 0, ksize=5, scale=1.0 / 128.0)  # 5×5 Sobel gain for a unit slope
     zv = cv2.Sobel(metres, cv2.CV_32F, 0, 1, ksize=5, scale=1.0 / 128.0)
     du = np.arange(w, dtype=np.float32) - np.float32(intrinsics.cx)
     dv = (np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy))[:, None]
-    nx, ny = zu * np.float32(-f), zv * np.float32(-f)
-    nz = zu * du
-    nz += zv * dv
-    nz += metres
     t = np.radians(tilt_deg)
-    along = ny * np.float32(-np.cos(t)) + nz * np.float32(np.sin(t))
-    norm2 = nx * nx
-    norm2 += ny * ny
-    norm2 += nz * nz
+    up_y, up_z = np.float32(-np.cos(t)), np.float32(np.sin(t))
+    cos2 = np.float32(np.cos(np.radians(max_deg)) ** 2)
+    flat = np.empty((h, w), bool)
+    # in strips of rows, in place into five strip buffers: a third of the time of whole-image temporaries
+    rows = min(h, STRIP_ROWS)
+    nx, ny, nz, along, scratch = (np.empty((rows, w), np.float32) for _ in range(5))
     with np.errstate(invalid="ignore"):
-        flat = along * along >= np.float32(np.cos(np.radians(max_deg)) ** 2) * norm2
+        for r0 in range(0, h, rows):
+            r1 = min(h, r0 + rows)
+            x, y, z, a, s = nx[:r1 - r0], ny[:r1 - r0], nz[:r1 - r0], along[:r1 - r0], scratch[:r1 - r0]
+            np.multiply(zu[r0:r1], f, out=x)
+            np.multiply(zv[r0:r1], f, out=y)
+            np.multiply(zu[r0:r1], du, out=z)
+            np.multiply(zv[r0:r1], dv[r0:r1], out=s)
+            z += s
+            z += metres[r0:r1]
+            if tilt_deg == 0:
+                np.multiply(y, y, out=a)  # along the vertical: −ny, squared
+            else:
+                np.multiply(y, up_y, out=a)
+                np.multiply(z, up_z, out=s)
+                a += s
+                a *= a
+            np.multiply(x, x, out=x)  # |n|² = nx² + ny² + nz², times cos²
+            np.multiply(y, y, out=y)
+            x += y
+            np.multiply(z, z, out=z)
+            x += z
+            x *= cos2
+            np.greater_equal(a, x, out=flat[r0:r1])
     # the 5×5 filters see a mirrored border: the outer two rows and columns copy their inner neighbour
     flat[:2], flat[-2:] = flat[2], flat[-3]
     flat[:, :2], flat[:, -2:] = flat[:, 2:3], flat[:, -3:-2]
