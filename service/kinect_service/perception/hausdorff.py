@@ -3,8 +3,9 @@
     d22(A, B) = max(d6(A, B), d6(B, A)),   d6(A, B) = (1/|A|) Σ_{a∈A} min_{b∈B} ‖a − b‖
 
 ``min_{b∈B} ‖a − b‖`` for every pixel a at once is the exact Euclidean distance transform of B's
-complement (OpenCV's ``DIST_MASK_PRECISE``), so d6 is a mean of that map over A's pixels. The
-tracker keeps each appearance's map, so comparing a new cluster with it costs two gathers.
+complement (OpenCV's ``DIST_MASK_PRECISE``), so d6 is a mean of that map over A's pixels: a dot
+product of A's 0/1 mask with B's map, divided by |A|. The tracker keeps each appearance's map, so
+comparing a new cluster with it costs two dot products of 1 024 numbers.
 """
 
 from __future__ import annotations
@@ -30,18 +31,20 @@ def distance_map(mask: np.ndarray) -> np.ndarray:
 class ShapeMask:
     """A mask with its pixel indices and distance map precomputed, for repeated d22 comparisons."""
 
-    __slots__ = ("distances", "indices", "mask")
+    __slots__ = ("count", "distances", "mask", "ones")
 
     def __init__(self, mask: np.ndarray) -> None:
         self.mask = np.ascontiguousarray(mask, dtype=bool)
         self.distances = distance_map(self.mask).ravel()
-        self.indices = np.flatnonzero(self.mask)
+        self.ones = self.mask.ravel().astype(np.float32)  # 1 on the set's pixels: Σ over them is a dot product
+        self.count = int(np.count_nonzero(self.mask))
 
     def d22(self, other: ShapeMask) -> float:
         """d22 to another mask of the same shape, in pixels."""
         if other.mask.shape != self.mask.shape:
             raise ValueError(f"masks differ in shape: {self.mask.shape} and {other.mask.shape}")
-        return max(float(other.distances[self.indices].mean()), float(self.distances[other.indices].mean()))
+        return max(float(np.dot(self.ones, other.distances)) / self.count,
+                   float(np.dot(other.ones, self.distances)) / other.count)
 
 
 def d22(a: np.ndarray, b: np.ndarray) -> float:
