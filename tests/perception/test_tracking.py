@@ -1078,3 +1078,50 @@ def test_two_objects_seen_touching_one_above_the_other_are_joined_into_the_older
     assert ids[0] == person and ids[1] != person
     person, ids = run((205, 254, 295, 400), beside_first=True)
     assert ids[0] == person and ids[1] != person
+
+
+def test_pieces_a_nearer_cluster_bridges_join_once_the_older_is_established():
+    """A person's torso and legs at one depth, 60 px apart, the gap covered by a passer's arm 1 m
+    nearer: the legs' object joins the person's. Without the arm over the gap (a crate below a
+    person), or while the person's object is itself new (pieces of someone coming out from behind
+    the passer, whose whole may still be an older track's), they stay apart."""
+    def run(arm: bool, frames: int) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
+        t = T0
+        for _ in range(frames):
+            person = tracker.update([obs((200, 100, 300, 400), 3.0)], t).ids[0]
+            t += FRAME
+        passer = [obs((150, 225, 350, 295), 2.0, ellipse_mask())] if arm else []
+        return person, tracker.update([obs((200, 100, 300, 230), 3.0), obs((205, 290, 295, 400), 3.05, ellipse_mask()),
+                                       *passer], t).ids
+    person, ids = run(arm=True, frames=40)  # 1.3 s: established
+    assert ids[:2] == [person, person] and ids[2] != person
+    person, ids = run(arm=False, frames=40)
+    assert ids[0] == person and ids[1] != person
+    person, ids = run(arm=True, frames=10)
+    assert ids[0] == person and ids[1] != person
+
+
+def test_a_thing_seen_still_does_not_walk_off_while_hidden():
+    """A crate seen for 3 s without moving, then hidden for half a second: the legs of someone
+    0.55 m behind it and a little aside, with the crate's box shape, are not the crate (its gate has
+    grown at STILL_MPS, to 0.43 m). The same thing seen walking there keeps the walker's allowance
+    (gate_mps: 1.37 m by then) and takes them. (The gate alone: no position term, no
+    re-identification.)"""
+    crate = (100, 300, 160, 380)
+
+    def run(walked: bool) -> tuple[int, int]:
+        tracker = Tracker(TrackingParams(position_weight=0.0, reidentify=False))
+        t = T0
+        for k in range(90):
+            box = shifted(crate, dx=k - 89) if walked else crate  # 89 px ≈ 0.56 m at 3.3 m
+            first = tracker.update([obs(box, 3.3)], t).ids[0]
+            t += FRAME
+        t += 15 * FRAME  # hidden by a passer (seen elsewhere, not here)
+        legs = obs(shifted(crate, dx=30), 3.85)
+        assert 0.44 < math.dist(legs.centroid_m, obs(crate, 3.3).centroid_m) < 1.3
+        return first, tracker.update([legs], t).ids[0]
+    first, legs = run(walked=False)
+    assert legs != first
+    first, legs = run(walked=True)
+    assert legs == first

@@ -21,7 +21,9 @@ Beyond the paper, switchable, using the 3-D centroids the clusters carry:
 
 * **3-D gate** (``gate_m``, ``gate_mps``): an appearance can only match a cluster whose 3-D centroid
   lies within ``gate_m + gate_mps · age`` of its own, so a cluster at 4 m never takes the track of a
-  person at 2.5 m because their boxes overlap;
+  person at 2.5 m because their boxes overlap; for an object seen for ``STILL_S`` or longer that
+  never moved (``STILL_M``) — a crate, a patch of wall — the gate grows at ``STILL_MPS`` from when
+  it was last seen instead: hidden behind a passer, it does not walk off onto someone's legs;
 * **re-identification** (``reidentify``): an object first seen less than ``reidentify_s`` ago whose
   cluster matches an older object not seen in this frame (d_bbox + d22 + the depth difference
   times ``reidentify_depth_weight`` below ``reidentify_threshold``, its 3-D centroid within
@@ -45,7 +47,9 @@ And, beyond the paper, for things that an occluder or the image border cuts into
   previous frame, at its depth, and above or below that object's clusters of this frame, keeps
   that object;
 * **pieces seen touching join** (``join_pieces``): two objects whose clusters touch one above the
-  other at one depth, never seen beside each other, are one: the younger folds into the older.
+  other at one depth, never seen beside each other, are one: the younger folds into the older. So
+  are two stacked at one depth whose gap a nearer cluster covers (an arm across someone's middle),
+  once the older of them was first seen more than ``reidentify_s`` ago.
 """
 
 from __future__ import annotations
@@ -74,8 +78,18 @@ SELECT_SIZE_PX = 0.05
 #: covers at most this share of the image (walls and floors are not the rest of a person)
 INHERIT_MAX_GROWTH = 20.0
 INHERIT_MAX_SHARE = 0.4
+#: target inheritance: the covering cluster's depth is within this (metres, plus ``gate_mps`` · age) —
+#: its own reach, not the 3-D gate's: a selection on someone walking in merged with the crate they
+#: pass must still find them 0.3-0.4 m in front of it
+INHERIT_DEPTH_M = 0.5
 #: re-identification: two clusters stacked one above the other within this depth are pieces of one thing
 STACKED_M = 0.3
+#: the 3-D gate of an object seen for STILL_S or longer that never moved more than STILL_M from where
+#: it was first seen grows at STILL_MPS from when it was last seen (not at ``gate_mps`` with each
+#: appearance's age): a crate does not walk
+STILL_M = 0.3
+STILL_S = 2.0
+STILL_MPS = 0.25
 #: a track whose cluster jumps this far (metres) between appearances has moved on to another thing
 MOVED_ON_M = 0.5
 #: re-identification's motion: a track's velocity is fitted over its appearances of its last
@@ -168,11 +182,15 @@ class TrackingParams:
             gap of at most ``TOUCH_PX``, overlapping by at most ``CONTINUE_OVERLAP`` of the shorter
             one's height, depths within ``STACKED_M``), never seen beside each other for longer than
             ``reidentify_overlap_s``, are pieces of one thing: the younger is folded into the older.
+            Likewise two stacked at any gap that a cluster nearer than both (by ``STACKED_M``)
+            covers, once the older was first seen more than ``reidentify_s`` ago (before that, the
+            pieces of someone coming out from behind a passer would join into a new object, which
+            then takes what comes out whole from the person's own older track).
         position_weight: beyond the paper: d_final also adds this times the distance in metres
             between the cluster's and the appearance's 3-D centroids (age-weighted like the rest), so
             of two objects whose boxes both fit a cluster the one at its depth wins; 0 = off.
         inherit_target: beyond the paper: when a larger cluster covers the target's box (≥ 60 %)
-            at its depth (depths within the 3-D gate's radius), the target follows that cluster's track: a fragment
+            at its depth (depths within ``INHERIT_DEPTH_M``), the target follows that cluster's track: a fragment
             the user clicked, grown into (or lying on) the whole person. Only for ``inherit_s``
             seconds after a selection: later, a cluster covering the target is someone walking
             into them, not the rest of them.
@@ -199,7 +217,7 @@ class TrackingParams:
     history: int = 20
     width: int = 640
     height: int = 480
-    gate_m: float | None = 0.5
+    gate_m: float | None = 0.3
     gate_mps: float = 2.0
     reidentify: bool = True
     reidentify_s: float = 1.0
@@ -277,7 +295,7 @@ class _Appearance:
 
 
 class _Object:
-    __slots__ = ("apart", "appearances", "beside", "first_seen", "id", "last_seen", "seen")
+    __slots__ = ("apart", "appearances", "beside", "first_seen", "id", "last_seen", "moved", "origin", "seen")
 
     def __init__(self, object_id: int, history: int, timestamp: int) -> None:
         self.id = object_id
@@ -286,13 +304,23 @@ class _Object:
         self.appearances: deque[_Appearance] = deque(maxlen=history)
         self.first_seen = self.last_seen = timestamp
         self.seen = 0
+        self.origin: np.ndarray | None = None  # the first appearance's centroid
+        self.moved = False  # an appearance was ever more than STILL_M from it
 
     def add(self, appearance: _Appearance) -> None:
         if self.appearances and float(np.linalg.norm(appearance.centroid - self.appearances[-1].centroid)) > MOVED_ON_M:
             self.apart = False  # the track moved on to another thing: what was seen of the old one is void
+        if self.origin is None:
+            self.origin = appearance.centroid
+        elif not self.moved and float(np.linalg.norm(appearance.centroid - self.origin)) > STILL_M:
+            self.moved = True
         self.appearances.append(appearance)
         self.last_seen = appearance.timestamp
         self.seen += 1
+
+    def still(self) -> bool:
+        """Seen for at least ``STILL_S`` (first to last) and never moved (``STILL_M``): a crate, a wall."""
+        return not self.moved and self.last_seen - self.first_seen >= STILL_S * TICKS_PER_S
 
     def hold(self, timestamp: int) -> None:
         """Seen inside a merged cluster: kept alive, its appearances untouched."""
@@ -396,7 +424,7 @@ class Tracker:
         if p.absorb_pieces and previous is not None:
             ids = self._absorb(observations, ids, previous)
         if p.join_pieces and len(ids) > 1:
-            ids = self._join(observations, ids)
+            ids = self._join(observations, ids, timestamp)
         if p.inherit_target and self.target is not None and self._selected_at is not None \
                 and timestamp - self._selected_at <= p.inherit_s * TICKS_PER_S:
             self._inherit_target(observations, ids, timestamp)
@@ -469,7 +497,12 @@ class Tracker:
             if p.position_weight:
                 d_bbox += p.position_weight * apart
             if p.gate_m is not None:
-                d_bbox[apart > p.gate_m + p.gate_mps * ages] = np.inf
+                # a thing seen still stays where it was: its gate grows (slowly) from when it was last seen
+                still = [(now - o.last_seen) / TICKS_PER_S * STILL_MPS if o.still() else -1.0 for o in objects]
+                allowance = np.fromiter((r for r, o in zip(still, objects) for _ in o.appearances), dtype=np.float64,
+                                        count=len(apps))
+                allowance = np.where(allowance >= 0.0, allowance, p.gate_mps * ages)
+                d_bbox[apart > p.gate_m + allowance] = np.inf
         d_bbox *= weight
         return apps, owner, weight, d_bbox
 
@@ -601,7 +634,7 @@ class Tracker:
         seen = self.target in ids
         area = max(_box_area(last.bbox), 1.0)
         age = (now - last.timestamp) / TICKS_PER_S
-        reach = (p.gate_m if p.gate_m is not None else 0.5) + p.gate_mps * age
+        reach = INHERIT_DEPTH_M + p.gate_mps * age
         needed = 2.0 * last.area if seen else last.area
         best, best_cover = None, 0.6
         for obs, object_id in zip(observations, ids):
@@ -873,19 +906,25 @@ class Tracker:
             self.absorbed += len(pieces)
         return ids
 
-    def _join(self, observations: Sequence[Observation], ids: list[int]) -> list[int]:
+    def _join(self, observations: Sequence[Observation], ids: list[int], now: int) -> list[int]:
         """Pieces seen touching join: two objects whose clusters touch one above the other
         (:func:`_touching`) at one depth, and that were never seen beside each other for longer than
         ``reidentify_overlap_s``, are pieces of one thing — the younger is folded into the older,
         which keeps its id. (A torso and legs an occluder's edge cut apart, each matched to an object
         of its own since; left alone, the person's id would change whenever the other piece becomes
-        the larger.)"""
+        the larger.) Pieces a nearer cluster bridges (:func:`_bridged`) join the same way once the
+        older is established."""
         overlap = self.params.reidentify_overlap_s * TICKS_PER_S
-        for i, j in zip(*np.nonzero(np.triu(_touching(observations), 1))):
+        touching = _touching(observations)
+        pieces = touching | _bridged(observations)
+        established = self.params.reidentify_s * TICKS_PER_S
+        for i, j in zip(*np.nonzero(np.triu(pieces | pieces.T, 1))):
             a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
                 continue
             old, young = (a, b) if a.first_seen <= b.first_seen else (b, a)
+            if not (touching[i, j] or touching[j, i]) and now - old.first_seen < established:
+                continue  # bridged pieces of a thing just come into view: the whole may be an older track's
             self._fold(young, old)
             self.joined += 1
             ids = [old.id if k == young.id else k for k in ids]
@@ -1036,6 +1075,22 @@ def _touching(observations: Sequence[Observation]) -> np.ndarray:
     ``CONTINUE_OVERLAP`` of the shorter one's height, ``SHARE_ACROSS`` of the narrower one's width
     in common, depths within ``STACKED_M``)."""
     return _stacked(observations, SHARE_ACROSS, STACKED_M, CONTINUE_OVERLAP, TOUCH_PX)
+
+
+def _bridged(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: stacked clusters (as :func:`_touching`, at any gap) whose gap a nearer cluster (by more
+    than ``STACKED_M``) covers: its box spans the gap's rows and the columns the two share — a head
+    and legs an occluder's arm cut apart."""
+    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
+    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    x0, y0, x1, y1 = boxes.T
+    gap_top, gap_bottom = np.minimum(y1[:, None], y1[None, :]), np.maximum(y0[:, None], y0[None, :])
+    left, right = np.maximum(x0[:, None], x0[None, :]), np.minimum(x1[:, None], x1[None, :])
+    covers = (y0[:, None, None] <= gap_top[None] + SPLIT_SLACK_PX) & (y1[:, None, None] >= gap_bottom[None] - SPLIT_SLACK_PX) \
+        & (x0[:, None, None] <= left[None] + SPLIT_SLACK_PX) & (x1[:, None, None] >= right[None] - SPLIT_SLACK_PX) \
+        & (depth[:, None, None] < np.minimum(depth[:, None], depth[None, :])[None] - STACKED_M)  # k covers i, j
+    apart = gap_bottom > gap_top  # a gap between them, not an overlap
+    return _stacked(observations, SHARE_ACROSS, STACKED_M, CONTINUE_OVERLAP) & apart & covers.any(axis=0)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
