@@ -23,8 +23,9 @@ import depth_codecs
 from depth_codecs.io import real_frames
 
 from ..eval import _intrinsics_for, capture
-from ..perception import ClustersProcess, Tracker, clusters_json, parse_clusters
-from ..perception.clusters import STAGES, detect
+from ..perception import Tracker, clusters_json, parse_clusters
+from ..perception.clusters import STAGES, DetectionParams, Intrinsics, detect
+from ..perception.frames import DepthConverter
 from . import emit
 
 WARMUP = 10
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", default="chase", help="the emulator's scene (default chase)")
     parser.add_argument("--seed", type=int, default=1, help="the scene's seed (default 1)")
     parser.add_argument("--frames", type=int, default=None, help="frames to time (default 600; 120 with --quick)")
-    parser.add_argument("--data", type=Path, default=None,
+    parser.add_argument("--data", default=None,
                         help=f"real depth frames to time detection on (default {REAL_DATA} if it exists; "
                              "'' for none)")
 
@@ -54,9 +55,8 @@ def bench_scene(scene: str, seed: int, frames: int) -> None:
     cap = capture(scene, seed, frames + WARMUP)
     captured_s = time.perf_counter() - t0
     try:
-        process = ClustersProcess(cap.calibration, None)
-        converter, intrinsics = process._converter, process._intrinsics
-        assert converter is not None and intrinsics is not None
+        converter, intrinsics = DepthConverter(cap.calibration), Intrinsics.from_calibration(cap.calibration)
+        params = DetectionParams()
         tracker = Tracker()
         rows: dict[str, list[float]] = {k: [] for k in ("decode", "metres", *STAGES, "detect", "json",
                                                          "track", "detect_plus_track")}
@@ -68,7 +68,7 @@ def bench_scene(scene: str, seed: int, frames: int) -> None:
             metres = converter.metres(frame.array, frame.units)
             t2 = time.perf_counter()
             stages: dict[str, float] = {}
-            det = detect(metres, intrinsics, process.params, timings=stages)
+            det = detect(metres, intrinsics, params, timings=stages)
             t3 = time.perf_counter()
             text = json.dumps(clusters_json(det.clusters))
             t4 = time.perf_counter()
@@ -123,8 +123,10 @@ def run(args: argparse.Namespace) -> int:
     if frames < 1:
         raise SystemExit("--frames must be at least 1")
     bench_scene(args.scene, args.seed, frames)
-    data = args.data if args.data is not None else (REAL_DATA if REAL_DATA.is_dir() else None)
-    if data is not None and str(data):
+    data = Path(args.data) if args.data else None  # '' = none
+    if args.data is None and REAL_DATA.is_dir():
+        data = REAL_DATA
+    if data is not None:
         if not data.is_dir():
             raise SystemExit(f"--data: no such folder: {data}")
         bench_real(data, 2 if args.quick else None)
