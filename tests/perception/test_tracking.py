@@ -1083,20 +1083,23 @@ def test_two_objects_seen_touching_one_above_the_other_are_joined_into_the_older
 def test_pieces_a_nearer_cluster_bridges_join_once_the_older_is_established():
     """A person's torso and legs at one depth, 60 px apart, the gap covered by a passer's arm 1 m
     nearer: the legs' object joins the person's. Without the arm over the gap (a crate below a
-    person), or while the person's object is itself new (pieces of someone coming out from behind
-    the passer, whose whole may still be an older track's), they stay apart."""
-    def run(arm: bool, frames: int) -> tuple[int, list[int]]:
+    person), with what covers the gap behind them (the wall seen between), or while the person's
+    object is itself new (pieces of someone coming out from behind the passer, whose whole may
+    still be an older track's), they stay apart."""
+    def run(arm: bool, frames: int, arm_z: float = 2.0) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
         t = T0
         for _ in range(frames):
             person = tracker.update([obs((200, 100, 300, 400), 3.0)], t).ids[0]
             t += FRAME
-        passer = [obs((150, 225, 350, 295), 2.0, ellipse_mask())] if arm else []
+        passer = [obs((150, 225, 350, 295), arm_z, ellipse_mask())] if arm else []
         return person, tracker.update([obs((200, 100, 300, 230), 3.0), obs((205, 290, 295, 400), 3.05, ellipse_mask()),
                                        *passer], t).ids
     person, ids = run(arm=True, frames=40)  # 1.3 s: established
     assert ids[:2] == [person, person] and ids[2] != person
     person, ids = run(arm=False, frames=40)
+    assert ids[0] == person and ids[1] != person
+    person, ids = run(arm=True, frames=40, arm_z=5.0)
     assert ids[0] == person and ids[1] != person
     person, ids = run(arm=True, frames=10)
     assert ids[0] == person and ids[1] != person
