@@ -48,7 +48,7 @@ import numpy as np
 
 import depth_codecs
 import kinect_driver as kd
-from depth_codecs.io import lzf_decompress, real_frames
+from depth_codecs.io import RealFrame, lzf_decompress, real_frames
 from kinect_driver.depth import Calibration
 
 from .perception import ClustersProcess, DetectionParams, Tracker, TrackingParams, parse_clusters
@@ -379,19 +379,26 @@ def _intrinsics_for(path: Path) -> Intrinsics:
     return Intrinsics.from_calibration(Calibration())
 
 
+def real_depth(data: Path) -> Iterator[tuple[RealFrame, np.ndarray, Intrinsics]]:
+    """The real frames under ``data`` that have depth: (frame, float32 metres with NaN = none,
+    the intrinsics of its dataset)."""
+    for real in real_frames(data):
+        if real.mm is None:
+            continue
+        metres = real.mm.astype(np.float32) / 1000.0
+        metres[real.mm == 0] = np.nan
+        yield real, metres, _intrinsics_for(real.path)
+
+
 def evaluate_clusters(data: Path, overlay_dir: Path | None = None,
                       params: DetectionParams | None = None) -> Iterator[dict[str, Any]]:
     """Per real frame: its clusters (and, with labels, the best-match IoU per object); overlays."""
     cv2.setNumThreads(1)
     if overlay_dir is not None:
         overlay_dir.mkdir(parents=True, exist_ok=True)
-    for real in real_frames(data):
-        if real.mm is None:
-            continue
-        metres = real.mm.astype(np.float32) / 1000.0
-        metres[real.mm == 0] = np.nan
+    for real, metres, intrinsics in real_depth(data):
         t0 = time.perf_counter()
-        det = detect(metres, _intrinsics_for(real.path), params)
+        det = detect(metres, intrinsics, params)
         ms = (time.perf_counter() - t0) * 1000
         row: dict[str, Any] = {"file": str(real.path.relative_to(data)) if real.path.is_relative_to(data) else str(real.path),
                                "dataset": real.dataset, "clusters": len(det.clusters), "detect_ms": round(ms, 2),

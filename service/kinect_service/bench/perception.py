@@ -20,9 +20,8 @@ import cv2
 import numpy as np
 
 import depth_codecs
-from depth_codecs.io import real_frames
 
-from ..eval import _intrinsics_for, capture
+from ..eval import capture, real_depth
 from ..perception import Tracker, clusters_json, parse_clusters
 from ..perception.clusters import STAGES, DetectionParams, Intrinsics, detect
 from ..perception.frames import DepthConverter
@@ -100,12 +99,7 @@ def bench_real(data: Path, limit: int | None) -> None:
     cv2.setNumThreads(1)
     times: list[float] = []
     shapes: set[tuple[int, int]] = set()
-    for real in real_frames(data):
-        if real.mm is None:
-            continue
-        metres = real.mm.astype(np.float32) / 1000.0
-        metres[real.mm == 0] = np.nan
-        intrinsics = _intrinsics_for(real.path)
+    for _real, metres, intrinsics in real_depth(data):
         detect(metres, intrinsics)  # warm-up of this size
         t0 = time.perf_counter()
         detect(metres, intrinsics)

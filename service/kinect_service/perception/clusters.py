@@ -473,15 +473,15 @@ def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: flo
             np.multiply(zv[r0:r1], dv[r0:r1], out=s)
             z += s
             z += metres[r0:r1]
-            if tilt_deg == 0:
-                np.multiply(y, y, out=a)  # along the vertical: −ny, squared
-            else:
+            if tilt_deg != 0:
                 np.multiply(y, up_y, out=a)
                 np.multiply(z, up_z, out=s)
                 a += s
                 a *= a
             np.multiply(x, x, out=x)  # |n|² = nx² + ny² + nz², times cos²
             np.multiply(y, y, out=y)
+            if tilt_deg == 0:
+                a = y  # along the vertical: −ny, squared
             x += y
             np.multiply(z, z, out=z)
             x += z

@@ -918,12 +918,12 @@ class Tracker:
         touching = _touching(observations)
         pieces = touching | _bridged(observations)
         established = self.params.reidentify_s * TICKS_PER_S
-        for i, j in zip(*np.nonzero(np.triu(pieces | pieces.T, 1))):
+        for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (both matrices are symmetric)
             a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
                 continue
             old, young = (a, b) if a.first_seen <= b.first_seen else (b, a)
-            if not (touching[i, j] or touching[j, i]) and now - old.first_seen < established:
+            if not touching[i, j] and now - old.first_seen < established:
                 continue  # bridged pieces of a thing just come into view: the whole may be an older track's
             self._fold(young, old)
             self.joined += 1
