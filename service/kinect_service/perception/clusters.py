@@ -241,7 +241,7 @@ def propagate_bytes(image: np.ndarray) -> np.ndarray:
         rows = image[r0:r0 + STRIP_ROWS]
         k = key[:len(rows)]
         np.add(columns, rows, out=k)
-        k[rows == 0] = 0
+        np.multiply(k, rows != 0, out=k)  # holes key 0
         np.maximum.accumulate(k, axis=1, out=k)
         np.bitwise_and(k, 0xFF, out=k)
         out[r0:r0 + STRIP_ROWS] = k
@@ -306,11 +306,12 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
     if params.floor_deg is not None:
         floor = horizontal_surfaces(metres, intrinsics, params.floor_deg, params.tilt_deg)
         clock.lap("horizontal")
+        background = floor.view(np.uint8)  # 0/1, and stays a valid bool image
         if params.floor_band_m is not None:
-            band = floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
+            band = _floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
             if band is not None:
-                floor |= band
-        foreground[floor] = 0
+                cv2.bitwise_or(background, 1, dst=background, mask=band)
+        cv2.bitwise_and(foreground, 0, dst=foreground, mask=background)
         clock.lap("floor_band")
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
                                                                    ltype=cv2.CV_32S)
@@ -505,6 +506,13 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     ``FLOOR_UNDER_SHARE`` of the image's points over ``FLOOR_BELOW_M`` below it is not a floor
     (a desk, with the floor out of view): None.
     """
+    band = _floor_band(metres, flat, intrinsics, band_m, tilt_deg)
+    return None if band is None else band != 0
+
+
+def _floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, band_m: float,
+                tilt_deg: float) -> np.ndarray | None:
+    """:func:`floor_band` as a uint8 image, 255 in the band."""
     h, w = metres.shape
     t = np.radians(tilt_deg)
     v = ((np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy))[:, None]
@@ -535,17 +543,34 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     offset = float(normal @ centre)
     if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
         normal, offset = -normal, -offset
-    height_m = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
-    height_m *= metres
-    height_m -= np.float32(offset)  # every point's height above the plane
+    # every point's height above the plane, (n·(u, v, 1))·z − offset, in strips of rows (see
+    # horizontal_surfaces); −FLOOR_BELOW_M < height < band_m (float32, strict) as one inclusive
+    # range test, NaN outside
+    across = np.float32(normal[0]) * u[0]
+    down = np.float32(normal[1]) * v[:, 0] + np.float32(normal[2])
+    low = float(np.nextafter(np.float32(-FLOOR_BELOW_M), np.float32(1)))
+    high = float(np.nextafter(np.float32(band_m), np.float32(-1)))
+    band = np.empty((h, w), np.uint8)
+    rows = min(h, STRIP_ROWS)
+    buffer = np.empty((rows, w), np.float32)
+    under = seen = 0  # on the grid of every s-th row and column
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        height_m = buffer[:r1 - r0]
+        np.add(across, down[r0:r1, None], out=height_m)
+        height_m *= metres[r0:r1]
+        height_m -= np.float32(offset)
+        cv2.inRange(height_m, low, high, dst=band[r0:r1])
+        grid = height_m[(-r0) % s::s, ::s]
+        finite = np.isfinite(grid)
+        seen += int(np.count_nonzero(finite))
+        with np.errstate(invalid="ignore"):
+            under += int(np.count_nonzero((grid < -FLOOR_BELOW_M) & finite))
     # a floor has nothing under it: with the floor out of view the lowest surface may be a desk, and
     # a band at its height would cut through the cabinet beside it and the chair under it
-    grid = height_m[::s, ::s]
-    seen = np.isfinite(grid)
-    with np.errstate(invalid="ignore"):
-        if np.count_nonzero((grid < -FLOOR_BELOW_M) & seen) > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
-            return None
-        return (height_m < band_m) & (height_m > -FLOOR_BELOW_M)
+    if under > FLOOR_UNDER_SHARE * seen:
+        return None
+    return band
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
@@ -553,13 +578,17 @@ def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray
     """Box, area, pixel and 3-D centroids and mask of component ``k`` (all its pixels have a reading)."""
     x0, y0 = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
     x1, y1 = x0 + int(stat[cv2.CC_STAT_WIDTH]), y0 + int(stat[cv2.CC_STAT_HEIGHT])
-    component = labels[y0:y1, x0:x1] == k
+    component = cv2.compare(labels[y0:y1, x0:x1], k, cv2.CMP_EQ)  # 255 on the component
     n = float(stat[cv2.CC_STAT_AREA])
-    # Σ z, Σ z·u, Σ z·v over the component (box-local u, v) in one pass; then the mean of
+    # Σ z, Σ z·u, Σ z·v over the component from its depth's column and row sums; then the mean of
     # x = z (u − cx) / fx is (Σ z·u − cx Σ z) / (fx n), and likewise for y
-    z = np.where(component, metres[y0:y1, x0:x1], np.float32(0))
-    zm = cv2.moments(z)
-    sum_z, sum_zu, sum_zv = zm["m00"], zm["m10"] + x0 * zm["m00"], zm["m01"] + y0 * zm["m00"]
+    z = np.zeros(component.shape, np.float32)
+    cv2.copyTo(metres[y0:y1, x0:x1], component, z)
+    columns = cv2.reduce(z, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[0]
+    rows = cv2.reduce(z, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[:, 0]
+    sum_z = float(columns.sum())
+    sum_zu = float(columns @ np.arange(x0, x1, dtype=np.float64))
+    sum_zv = float(rows @ np.arange(y0, y1, dtype=np.float64))
     return Cluster(
         bbox=(x0, y0, x1, y1), area=int(n),
         centroid_px=(float(centroid[0]), float(centroid[1])),
