@@ -1058,7 +1058,8 @@ def test_two_objects_seen_touching_one_above_the_other_are_joined_into_the_older
     """A person's legs, cut from their torso by an occluder's edge, start an object of their own (no
     sharing or continuing here). Touching the torso's piece at its depth, they are a piece of the
     person: the person's id takes them. 36 px below the torso (a crate below a person coming in)
-    or after the two were seen side by side for half a second, they stay apart."""
+    or after the two were seen side by side for half a second (50 px apart across, more than a
+    quarter of the narrower one's width), they stay apart."""
     def run(legs, join: bool = True, beside_first: bool = False) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, join_pieces=join))
         t = T0
@@ -1067,7 +1068,7 @@ def test_two_objects_seen_touching_one_above_the_other_are_joined_into_the_older
             t += FRAME
         if beside_first:
             for _ in range(15):
-                tracker.update([obs((200, 100, 300, 250)), obs(shifted(legs, 115), 2.05, ellipse_mask())], t)
+                tracker.update([obs((200, 100, 300, 250)), obs(shifted(legs, 145), 2.05, ellipse_mask())], t)
                 t += FRAME
         return person, tracker.update([obs((200, 100, 300, 250)), obs(legs, 2.05, ellipse_mask())], t).ids
     person, ids = run((205, 254, 295, 400))
@@ -1103,6 +1104,30 @@ def test_pieces_a_nearer_cluster_bridges_join_once_the_older_is_established():
     assert ids[0] == person and ids[1] != person
     person, ids = run(arm=True, frames=10)
     assert ids[0] == person and ids[1] != person
+
+
+def test_a_sliver_beside_the_legs_below_it_is_still_stacked_on_them(monkeypatch):
+    """A passer's slanting edge leaves the target's torso as a 16 px sliver whose columns the legs
+    below it do not share (``chase`` seed 15, frame 1764, boxes as seen): bridged by the passer,
+    the legs join the target's object at once. Counted as stacked only with a share of the width
+    in common (SHARE_ACROSS 0.25, as before), the two pieces are two objects; so are they with the
+    sliver 40 px aside (more than a quarter of its width away)."""
+    def run(sliver_dx: int = 0) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
+        t = T0
+        for _ in range(40):  # 1.3 s: established
+            person = tracker.update([obs((529, 147, 591, 411), 3.0)], t).ids[0]
+            t += FRAME
+        return person, tracker.update([obs(shifted((569, 150, 585, 244), dx=sliver_dx), 3.16),
+                                       obs((530, 339, 569, 402), 3.13, ellipse_mask()),
+                                       obs((379, 0, 640, 480), 1.75, ellipse_mask())], t).ids
+    person, ids = run()
+    assert ids[:2] == [person, person] and ids[2] != person
+    person, ids = run(sliver_dx=40)
+    assert ids[1] != ids[0]
+    monkeypatch.setattr(tracking, "SHARE_ACROSS", 0.25)
+    person, ids = run()
+    assert ids[0] != ids[1]
 
 
 def test_a_thing_seen_still_does_not_walk_off_while_hidden():

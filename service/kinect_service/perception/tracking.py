@@ -106,8 +106,9 @@ SPLIT_SLACK_PX = 4
 #: pieces entering at a side border: their depths agree within this share of the depth
 ENTERING_DEPTH_SHARE = 0.04
 #: pieces sharing an object may be stacked with only this share of the narrower one's width in common
-#: (a leg a stride puts beside the body above it)
-SHARE_ACROSS = 0.25
+#: (a leg a stride puts beside the body above it); negative: apart across by up to that share (an
+#: occluder's slanting edge leaves a torso's sliver beside the legs below it, not above them)
+SHARE_ACROSS = -0.25
 #: re-identification: an older object seen in the frame only on a piece under this share of a new
 #: object's cluster (by area), and once at least ONCE_SIZE times that cluster's size, may take it in
 #: (not a cluster at the image border: cut by it, its shape says too little)
