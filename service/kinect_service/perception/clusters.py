@@ -308,9 +308,9 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
         clock.lap("horizontal")
         background = floor.view(np.uint8)  # 0/1, and stays a valid bool image
         if params.floor_band_m is not None:
-            band = _floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
+            band = floor_band(metres, floor, intrinsics, params.floor_band_m, params.tilt_deg)
             if band is not None:
-                cv2.bitwise_or(background, 1, dst=background, mask=band)
+                cv2.bitwise_or(background, 1, dst=background, mask=band.view(np.uint8))
         cv2.bitwise_and(foreground, 0, dst=foreground, mask=background)
         clock.lap("floor_band")
     _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
@@ -506,13 +506,6 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     ``FLOOR_UNDER_SHARE`` of the image's points over ``FLOOR_BELOW_M`` below it is not a floor
     (a desk, with the floor out of view): None.
     """
-    band = _floor_band(metres, flat, intrinsics, band_m, tilt_deg)
-    return None if band is None else band != 0
-
-
-def _floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, band_m: float,
-                tilt_deg: float) -> np.ndarray | None:
-    """:func:`floor_band` as a uint8 image, 255 in the band."""
     h, w = metres.shape
     t = np.radians(tilt_deg)
     v = ((np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy))[:, None]
@@ -543,34 +536,17 @@ def _floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ba
     offset = float(normal @ centre)
     if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
         normal, offset = -normal, -offset
-    # every point's height above the plane, (n·(u, v, 1))·z − offset, in strips of rows (see
-    # horizontal_surfaces); −FLOOR_BELOW_M < height < band_m (float32, strict) as one inclusive
-    # range test, NaN outside
-    across = np.float32(normal[0]) * u[0]
-    down = np.float32(normal[1]) * v[:, 0] + np.float32(normal[2])
-    low = float(np.nextafter(np.float32(-FLOOR_BELOW_M), np.float32(1)))
-    high = float(np.nextafter(np.float32(band_m), np.float32(-1)))
-    band = np.empty((h, w), np.uint8)
-    rows = min(h, STRIP_ROWS)
-    buffer = np.empty((rows, w), np.float32)
-    under = seen = 0  # on the grid of every s-th row and column
-    for r0 in range(0, h, rows):
-        r1 = min(h, r0 + rows)
-        height_m = buffer[:r1 - r0]
-        np.add(across, down[r0:r1, None], out=height_m)
-        height_m *= metres[r0:r1]
-        height_m -= np.float32(offset)
-        cv2.inRange(height_m, low, high, dst=band[r0:r1])
-        grid = height_m[(-r0) % s::s, ::s]
-        finite = np.isfinite(grid)
-        seen += int(np.count_nonzero(finite))
-        with np.errstate(invalid="ignore"):
-            under += int(np.count_nonzero((grid < -FLOOR_BELOW_M) & finite))
+    height_m = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
+    height_m *= metres
+    height_m -= np.float32(offset)  # every point's height above the plane
     # a floor has nothing under it: with the floor out of view the lowest surface may be a desk, and
     # a band at its height would cut through the cabinet beside it and the chair under it
-    if under > FLOOR_UNDER_SHARE * seen:
-        return None
-    return band
+    grid = height_m[::s, ::s]
+    seen = np.isfinite(grid)
+    with np.errstate(invalid="ignore"):
+        if np.count_nonzero((grid < -FLOOR_BELOW_M) & seen) > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
+            return None
+        return (height_m < band_m) & (height_m > -FLOOR_BELOW_M)
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
