@@ -1062,9 +1062,9 @@ class Tracker:
 def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
              overlap_share: float = 0.25, gap_px: float = math.inf) -> np.ndarray:
     """N×N: clusters stacked one above the other at one depth (within ``depth_m``), sharing at least
-    ``across_share`` of the narrower one's width, overlapping by at most ``overlap_share`` of the
-    shorter one's height and apart by at most ``gap_px`` — a head above a body, legs below a torso
-    an occluder cut off."""
+    ``across_share`` of the narrower one's width (negative: apart across by at most that share of
+    it), overlapping by at most ``overlap_share`` of the shorter one's height and apart by at most
+    ``gap_px`` — a head above a body, legs below a torso an occluder cut off."""
     boxes, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) & (down >= -gap_px) \
@@ -1073,8 +1073,8 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5, dep
 
 def _touching(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: stacked clusters that touch (a vertical gap of at most ``TOUCH_PX``, an overlap of at most
-    ``CONTINUE_OVERLAP`` of the shorter one's height, ``SHARE_ACROSS`` of the narrower one's width
-    in common, depths within ``STACKED_M``)."""
+    ``CONTINUE_OVERLAP`` of the shorter one's height, apart across by at most −``SHARE_ACROSS`` of
+    the narrower one's width, depths within ``STACKED_M``)."""
     return _stacked(observations, SHARE_ACROSS, STACKED_M, CONTINUE_OVERLAP, TOUCH_PX)
 
 
