@@ -1080,8 +1080,8 @@ def _touching(observations: Sequence[Observation]) -> np.ndarray:
 
 def _bridged(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: stacked clusters (as :func:`_touching`, at any gap) whose gap a nearer cluster (by more
-    than ``STACKED_M``) covers: its box spans the gap's rows and the columns the two share — a head
-    and legs an occluder's arm cut apart."""
+    than ``STACKED_M``) covers: its box spans the gap's rows and the columns the two share (or, for
+    two apart across, the columns between them) — a head and legs an occluder's arm cut apart."""
     boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
     depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
     x0, y0, x1, y1 = boxes.T
