@@ -296,7 +296,8 @@ class _Appearance:
 
 
 class _Object:
-    __slots__ = ("apart", "appearances", "beside", "first_seen", "id", "last_seen", "moved", "origin", "seen")
+    __slots__ = ("_boxes", "_centroids", "_times", "apart", "appearances", "beside", "first_seen", "id", "last_seen",
+                 "moved", "origin", "seen")
 
     def __init__(self, object_id: int, history: int, timestamp: int) -> None:
         self.id = object_id
@@ -307,6 +308,11 @@ class _Object:
         self.seen = 0
         self.origin: np.ndarray | None = None  # the first appearance's centroid
         self.moved = False  # an appearance was ever more than STILL_M from it
+        # the kept appearances' boxes, 3-D centroids and device times as arrays, oldest first (every
+        # frame compares each cluster with all of them): rows [0, len(appearances))
+        self._boxes = np.empty((history, 4))
+        self._centroids = np.empty((history, 3))
+        self._times = np.empty(history, np.int64)
 
     def add(self, appearance: _Appearance) -> None:
         if self.appearances and float(np.linalg.norm(appearance.centroid - self.appearances[-1].centroid)) > MOVED_ON_M:
@@ -315,9 +321,23 @@ class _Object:
             self.origin = appearance.centroid
         elif not self.moved and float(np.linalg.norm(appearance.centroid - self.origin)) > STILL_M:
             self.moved = True
+        n = len(self.appearances)
+        if n == self.appearances.maxlen:  # the oldest goes, as from the deque
+            n -= 1
+            self._boxes[:n] = self._boxes[1:]
+            self._centroids[:n] = self._centroids[1:]
+            self._times[:n] = self._times[1:]
+        self._boxes[n] = appearance.bbox
+        self._centroids[n] = appearance.centroid
+        self._times[n] = appearance.timestamp
         self.appearances.append(appearance)
         self.last_seen = appearance.timestamp
         self.seen += 1
+
+    def table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The kept appearances' boxes (N×4), 3-D centroids (N×3) and device times (N), oldest first."""
+        n = len(self.appearances)
+        return self._boxes[:n], self._centroids[:n], self._times[:n]
 
     def still(self) -> bool:
         """Seen for at least ``STILL_S`` (first to last) and never moved (``STILL_M``): a crate, a wall."""
@@ -377,6 +397,7 @@ class Tracker:
         self._selected_at: int | None = None  # device time of the last selection
         self.reacquired = 0  # times the target moved to another track that fits its model
         self._views: deque[_Appearance] = deque(maxlen=self.params.reacquire_views)  # the target's model
+        self._view_shape: tuple[float, np.ndarray] | None = None  # its size and box sizes, until it changes
         self._frame_at: int | None = None  # device time of the previous frame
         self._pieces: list[tuple[Any, float, int]] = []  # the previous frame's clusters: box, depth, id
         self._view_at: int | None = None  # device time of the newest view in it
@@ -484,24 +505,31 @@ class Tracker:
         """
         p = self.params
         apps = [a for o in objects for a in o.appearances]
-        owner = np.fromiter((o.id for o in objects for _ in o.appearances), dtype=np.int64, count=len(apps))
-        ages = np.fromiter((now - a.timestamp for a in apps), dtype=np.float64, count=len(apps)) / TICKS_PER_S
-        ages = np.maximum(ages, 0.0)
-        weight = 1.0 + ages / p.tau_s
         if not apps:
-            return apps, owner, weight, np.zeros((len(boxes), 0))
-        corners = np.concatenate([a.bbox for a in apps]).reshape(-1, 4)  # a third of np.stack's time
-        d_bbox = np.abs(boxes[:, None, :] - corners[None, :, :]).sum(axis=2) / p.diagonal
+            return apps, np.zeros(0, np.int64), np.zeros(0), np.zeros((len(boxes), 0))
+        tables = [o.table() for o in objects]
+        counts = [len(t[2]) for t in tables]
+        owner = np.repeat(np.array([o.id for o in objects], dtype=np.int64), counts)
+        ages = np.maximum((now - np.concatenate([t[2] for t in tables])) / TICKS_PER_S, 0.0)
+        weight = 1.0 + ages / p.tau_s
+        # per corner coordinate, clusters × appearances (a sum over a short last axis is slow in numpy)
+        corners = np.concatenate([t[0] for t in tables]).T
+        d_bbox = np.abs(boxes[:, :1] - corners[0])
+        for k in (1, 2, 3):
+            d_bbox += np.abs(boxes[:, k:k + 1] - corners[k])
+        d_bbox /= p.diagonal
         if p.gate_m is not None or p.position_weight:
-            where = np.concatenate([a.centroid for a in apps]).reshape(-1, 3)
-            apart = np.linalg.norm(centroids[:, None, :] - where[None, :, :], axis=2)
+            where = np.concatenate([t[1] for t in tables]).T
+            apart = np.square(centroids[:, :1] - where[0])
+            for k in (1, 2):
+                apart += np.square(centroids[:, k:k + 1] - where[k])
+            np.sqrt(apart, out=apart)
             if p.position_weight:
                 d_bbox += p.position_weight * apart
             if p.gate_m is not None:
                 # a thing seen still stays where it was: its gate grows (slowly) from when it was last seen
                 still = [(now - o.last_seen) / TICKS_PER_S * STILL_MPS if o.still() else -1.0 for o in objects]
-                allowance = np.fromiter((r for r, o in zip(still, objects) for _ in o.appearances), dtype=np.float64,
-                                        count=len(apps))
+                allowance = np.repeat(np.array(still, dtype=np.float64), counts)
                 allowance = np.where(allowance >= 0.0, allowance, p.gate_mps * ages)
                 d_bbox[apart > p.gate_m + allowance] = np.inf
         d_bbox *= weight
@@ -665,6 +693,7 @@ class Tracker:
             obj = self._objects.get(self.target) if self.target is not None else None
             if obj is not None:  # a selection: the model starts from the track's own whole views
                 views.extend(a for a in obj.appearances if not _at_border(a.bbox, p))
+                self._view_shape = None
                 self._view_at = views[-1].timestamp if views else None
             if not views:  # none yet (the target is entering the image): nothing to reacquire with
                 return
@@ -696,7 +725,17 @@ class Tracker:
     def _model_size(self) -> float:
         """The target's size in the model: the 90th percentile of its views' area × depth² (pixels
         at 1 m: a person's size whatever their distance)."""
-        return float(np.percentile([v.area * v.centroid[2] ** 2 for v in self._views], 90))
+        return self._model()[0]
+
+    def _model(self) -> tuple[float, np.ndarray]:
+        """The model's size (:meth:`_model_size`) and its views' box widths and heights (N×2),
+        computed again only after the views changed."""
+        if self._view_shape is None:
+            views = self._views
+            size = float(np.percentile([v.area * v.centroid[2] ** 2 for v in views], 90))
+            boxes = np.array([v.bbox for v in views], dtype=np.float64).reshape(-1, 4)
+            self._view_shape = size, np.stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]], axis=1)
+        return self._view_shape
 
     def _fit(self, obs: Observation, shape: ShapeMask) -> float:
         """How well a cluster fits the target's model: the least d_bbox (the boxes centred on each
@@ -706,14 +745,16 @@ class Tracker:
         (a wall)."""
         p = self.params
         size = obs.area * obs.centroid_m[2] ** 2
-        if not 0.5 * (model := self._model_size()) <= size <= 2.0 * model:
+        model, sides = self._model()
+        if not 0.5 * model <= size <= 2.0 * model:
             return math.inf
         # boxes compared centred on each other: the target may have moved while out of sight, and
         # where it may be is the reach's business; what must match is its size and shape
-        box = np.asarray(obs.bbox, dtype=np.float64)
-        size = np.array([box[2] - box[0], box[3] - box[1]])
-        rough = np.array([2.0 * float(np.abs(np.array([v.bbox[2] - v.bbox[0], v.bbox[3] - v.bbox[1]]) - size).sum())
-                          for v in self._views]) / p.diagonal
+        x0, y0, x1, y1 = (float(c) for c in obs.bbox)
+        rough = np.abs(sides[:, 0] - (x1 - x0))
+        rough += np.abs(sides[:, 1] - (y1 - y0))
+        rough *= 2.0
+        rough /= p.diagonal
         best = math.inf
         for m in np.argsort(rough, kind="stable").tolist():
             if rough[m] >= best:
@@ -732,6 +773,7 @@ class Tracker:
         if not fitted and self._view_at is not None and now - self._view_at < TICKS_PER_S // 2:
             return  # a shape change is taken in at most twice a second, so a passing fragment cannot take over
         self._views.append(_Appearance(obs, shape, now))
+        self._view_shape = None
         self._view_at = now
 
     def _count_beside(self, observations: Sequence[Observation], ids: list[int], last: int | None, now: int) -> None:
@@ -1038,6 +1080,7 @@ class Tracker:
         """A selection: the target's model starts afresh, and what the last frame shows beside the
         target (outside its box) is something else."""
         self._views.clear()
+        self._view_shape = None
         self._departed_target = None
         for obj in self._objects.values():
             obj.apart = False
