@@ -1153,3 +1153,55 @@ def test_a_thing_seen_still_does_not_walk_off_while_hidden():
     assert legs != first
     first, legs = run(walked=True)
     assert legs == first
+
+
+# --- bookkeeping the matching relies on -----------------------------------------------------------
+def _table_from(appearances) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.array([a.bbox for a in appearances]).reshape(-1, 4), np.array([a.centroid for a in appearances]).reshape(-1, 3),
+            np.array([a.timestamp for a in appearances], dtype=np.int64))
+
+
+def test_an_objects_appearance_arrays_follow_its_history_past_its_length_and_through_a_fold():
+    """Matching reads each object's boxes, centroids and times from arrays kept beside its
+    appearances: they must stay the same as the appearances when the oldest drop out and when a
+    younger object's appearances are folded in."""
+    tracker = Tracker(TrackingParams(history=5, reidentify=False, join_pieces=False))
+    t = T0
+    for k in range(12):  # one walker, 12 frames: the oldest 7 appearances drop out
+        tracker.update([obs(shifted((100, 120, 180, 400), dx=2 * k))], t)
+        t += FRAME
+    (walker,) = tracker._objects.values()
+    assert len(walker.appearances) == 5
+    for got, want in zip(walker.table(), _table_from(walker.appearances)):
+        assert np.array_equal(got, want)
+    other = tracker._objects[tracker.update([obs((400, 120, 480, 400), 3.0)], t).ids[0]]
+    assert other is not walker
+    tracker._fold(other, walker)
+    assert walker.appearances[-1].bbox[0] == 400
+    for got, want in zip(walker.table(), _table_from(walker.appearances)):
+        assert np.array_equal(got, want)
+
+
+def test_the_targets_model_size_is_that_of_its_current_views():
+    """The model's size and box sides are kept until its views change: over a target walking,
+    growing, reselected and cleared, they equal what its views give afresh."""
+    tracker = Tracker()
+    t = T0
+    checked = 0
+    for k in range(80):
+        height = 280 + (k % 40)  # the box grows and shrinks: views come and go
+        tracker.update([obs((100 + k, 120, 180 + k, 120 + height)), obs((400, 100, 470, 380), 3.5)], t)
+        t += FRAME
+        if k == 2:
+            tracker.select_pixel(140, 250)
+        if k == 50:
+            tracker.select_none()
+        if k == 52:
+            tracker.select_pixel(140 + k, 250)
+        if tracker._views:
+            size, sides = tracker._model()
+            views = list(tracker._views)
+            assert size == float(np.percentile([v.area * v.centroid[2] ** 2 for v in views], 90))
+            assert np.array_equal(sides, np.array([[v.bbox[2] - v.bbox[0], v.bbox[3] - v.bbox[1]] for v in views]))
+            checked += 1
+    assert checked > 60
