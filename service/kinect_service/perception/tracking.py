@@ -1108,7 +1108,7 @@ def _stacked(observations: Sequence[Observation], across_share: float = 0.5, dep
     ``across_share`` of the narrower one's width (negative: apart across by at most that share of
     it), overlapping by at most ``overlap_share`` of the shorter one's height and apart by at most
     ``gap_px`` — a head above a body, legs below a torso an occluder cut off."""
-    boxes, across, down, apart = _pairwise(observations)
+    boxes, _depth, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     return (across >= across_share * np.minimum(width[:, None], width[None, :])) & (down >= -gap_px) \
         & (down <= overlap_share * np.minimum(height[:, None], height[None, :])) & (apart <= depth_m)
@@ -1125,8 +1125,7 @@ def _bridged(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: stacked clusters (as :func:`_touching`, at any gap) whose gap a nearer cluster (by more
     than ``STACKED_M``) covers: its box spans the gap's rows and the columns the two share (or, for
     two apart across, the columns between them) — a head and legs an occluder's arm cut apart."""
-    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
-    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    boxes, depth, _across, _down, _apart = _pairwise(observations)
     x0, y0, x1, y1 = boxes.T
     gap_top, gap_bottom = np.minimum(y1[:, None], y1[None, :]), np.maximum(y0[:, None], y0[None, :])
     left, right = np.maximum(x0[:, None], x0[None, :]), np.minimum(x1[:, None], x1[None, :])
@@ -1140,20 +1139,35 @@ def _bridged(observations: Sequence[Observation]) -> np.ndarray:
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: one box lying mostly (``ABSORB_SHARE``) inside the other at about its depth (within
     ``MOVED_ON_M``) — an arm or the far leg inside a person's silhouette, not someone beside them."""
-    boxes, across, down, apart = _pairwise(observations)
+    boxes, _depth, across, down, apart = _pairwise(observations)
     common = np.maximum(across, 0) * np.maximum(down, 0)
     area = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
     return (common >= ABSORB_SHARE * np.minimum(area[:, None], area[None, :])) & (apart <= MOVED_ON_M)
 
 
-def _pairwise(observations: Sequence[Observation]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The boxes (N×4) and, N×N, how far each two overlap across and down, pixels (negative: a gap),
-    and how far apart their depths are, metres."""
+_Pairwise = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+_last_pairwise: tuple[tuple[Observation, ...], _Pairwise] | None = None
+
+
+def _pairwise(observations: Sequence[Observation]) -> _Pairwise:
+    """The boxes (N×4), the depths (N) and, N×N, how far each two overlap across and down, pixels
+    (negative: a gap), and how far apart their depths are, metres. Read-only arrays: the last
+    result is kept and given again for the same observation objects (a frame asks up to six
+    times)."""
+    global _last_pairwise
+    key = tuple(observations)
+    last = _last_pairwise  # (one read: another thread may replace it, never half of it)
+    if last is not None and len(last[0]) == len(key) and all(a is b for a, b in zip(last[0], key)):
+        return last[1]
     boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
     depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
     across = np.minimum(boxes[:, None, 2], boxes[None, :, 2]) - np.maximum(boxes[:, None, 0], boxes[None, :, 0])
     down = np.minimum(boxes[:, None, 3], boxes[None, :, 3]) - np.maximum(boxes[:, None, 1], boxes[None, :, 1])
-    return boxes, across, down, np.abs(depth[:, None] - depth[None, :])
+    result = (boxes, depth, across, down, np.abs(depth[:, None] - depth[None, :]))
+    for array in result:
+        array.flags.writeable = False
+    _last_pairwise = key, result  # (the key holds the observations: their ids cannot be reused meanwhile)
+    return result
 
 
 def _split(observations: Sequence[Observation]) -> np.ndarray:
@@ -1161,8 +1175,7 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     than ``STACKED_M``) that covers the gap between them and overlaps both vertically — the two
     sides of something a passer in front of it cuts in two."""
     n = len(observations)
-    boxes = np.array([o.bbox for o in observations], dtype=np.float64).reshape(-1, 4)
-    depth = np.array([o.centroid_m[2] for o in observations], dtype=np.float64)
+    boxes, depth, _across, _down, apart = _pairwise(observations)
     x0, y0, x1, y1 = boxes.T
     left = x1[:, None]  # the gap between i's right side and j's left side (i left of j)
     right = x0[None, :]
@@ -1170,7 +1183,7 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     rows = np.minimum(y1[:, None], y1[None, :]) - np.maximum(y0[:, None], y0[None, :]) > 0  # k × i vertical overlap
     nearer = depth[:, None, None] < np.minimum(depth[:, None], depth[None, :])[None] - STACKED_M
     hides = in_gap & rows[:, :, None] & rows[:, None, :] & nearer
-    pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (np.abs(depth[:, None] - depth[None, :]) <= STACKED_M)
+    pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (apart <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
 
