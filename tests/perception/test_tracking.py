@@ -660,8 +660,10 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on(monke
     # the body coming back beside the legs that kept the track is folded into it (ON_PIECE)...
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last == [person, person] and tracker.target == person and tracker.reacquired == 0
-    # ...but when re-identification cannot tell, re-acquisition finds the body's new track
+    # ...but when re-identification cannot tell, re-acquisition finds the body's new track (the legs,
+    # inside the body's box at its depth, would otherwise share its object: re-acquisition alone)
     monkeypatch.setattr(tracking, "ON_PIECE", 0.0)
+    monkeypatch.setattr(tracking, "ENCLOSING_AREA", math.inf)
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last[0] == person and last[1] != person  # the legs keep the old track; the body has a new one
     assert tracker.target == last[1] and tracker.reacquired == 1
@@ -1205,3 +1207,29 @@ def test_the_targets_model_size_is_that_of_its_current_views():
             assert np.array_equal(sides, np.array([[v.bbox[2] - v.bbox[0], v.bbox[3] - v.bbox[1]] for v in views]))
             checked += 1
     assert checked > 60
+
+
+def test_a_patch_inside_a_much_larger_clusters_box_at_its_depth_shares_its_track(monkeypatch):
+    """A patch of wall seen between someone's legs (the person hidden) is a piece of the wall: it
+    shares the wall's track. A piece of someone 0.5 m in front of the wall is not, nor a cluster
+    not much smaller than the one around it; without the rule the patch is a new object."""
+    wall, patch = (0, 0, 640, 330), (310, 270, 330, 330)
+
+    def run(patch_z: float, patch_box=patch) -> tuple[int, int]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(10):
+            wall_id = tracker.update([obs(wall, 5.4)], t).ids[0]
+            t += FRAME
+        ids = tracker.update([obs(wall, 5.4), obs(patch_box, patch_z)], t).ids
+        assert ids[0] == wall_id
+        return wall_id, ids[1]
+    wall_id, patch_id = run(5.45)
+    assert patch_id == wall_id
+    wall_id, patch_id = run(4.9)
+    assert patch_id != wall_id
+    wall_id, patch_id = run(5.45, (100, 0, 540, 330))  # 2/3 of the wall's width: not a patch of it
+    assert patch_id != wall_id
+    monkeypatch.setattr(tracking, "ENCLOSING_AREA", math.inf)
+    wall_id, patch_id = run(5.45)
+    assert patch_id != wall_id

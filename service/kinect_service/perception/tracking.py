@@ -39,8 +39,9 @@ And, beyond the paper, for things that an occluder or the image border cuts into
 * **pieces share an object** (``share_pieces``): a cluster whose best object was taken by a piece
   of the same thing — stacked above or below it at its depth, or on the other side of a nearer
   cluster that cuts the two apart — takes that object too, as does an unmatched cluster entering
-  at a side border with a matched one there. The object keeps only its largest piece's appearance,
-  and its published track is the box around all its pieces;
+  at a side border with a matched one there, and a small cluster inside a much larger one's box
+  at its depth (a patch of wall between someone's legs). The object keeps only its largest piece's
+  appearance, and its published track is the box around all its pieces;
 * **pieces joined again** (``absorb_pieces``): objects that vanish into a cluster (their last box
   inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id;
 * **parts coming off** (``continue_pieces``): an unmatched cluster inside an object's box of the
@@ -120,6 +121,11 @@ TOUCH_PX = 8
 #: a part coming off may overlap the object's other clusters by this share of the shorter one's
 #: height and still count as above or below them (an arm hanging beside the legs)
 CONTINUE_OVERLAP = 0.5
+#: a small cluster lying mostly (ABSORB_SHARE) inside the box of one with at least ENCLOSING_AREA
+#: times its pixels, their depths within ENCLOSED_DEPTH_M (under the edges' 0.2 m: only the nearer
+#: thing in between parts them), is a piece of that one: a patch of wall between someone's legs
+ENCLOSING_AREA = 5.0
+ENCLOSED_DEPTH_M = 0.1
 
 
 class SelectionError(LookupError):
@@ -173,7 +179,9 @@ class TrackingParams:
             and the cluster's object keeps its id, the cluster takes it, the others end.
         share_pieces: pieces of one thing may share an object in a frame (see the module doc):
             stacked, or split by a nearer cluster that covers the gap between them, or entering at a
-            side border at depths within 4 %; the object keeps its largest piece's appearance.
+            side border at depths within 4 %, or a small cluster inside a much larger one's box at
+            its depth (``ENCLOSING_AREA``, ``ENCLOSED_DEPTH_M``); the object keeps its largest
+            piece's appearance.
         continue_pieces: a cluster that comes off another (a part of it, or what is left of someone
             walking out of the image) keeps that one's object: an unmatched cluster lying mostly
             (``ABSORB_SHARE``) inside an object's box of the previous frame (around its clusters at
@@ -603,6 +611,8 @@ class Tracker:
                         result[j] = result[k]
         if self.params.continue_pieces:
             self._continue_pieces(observations, result)
+        if share:
+            _enclosed_share(observations, result)
         return result
 
     def _continue_pieces(self, observations: Sequence[Observation], result: list[int | None]) -> None:
@@ -1186,6 +1196,26 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (apart <= STACKED_M)
     split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
     return split | split.T
+
+
+def _enclosed_share(observations: Sequence[Observation], result: list[int | None]) -> None:
+    """A patch of a larger thing seen through a gap takes that thing's object: a cluster lying
+    mostly (``ABSORB_SHARE``) inside the box of a matched cluster with at least ``ENCLOSING_AREA``
+    times its pixels, at its depth (``ENCLOSED_DEPTH_M``), gets that cluster's object (of several,
+    the largest's). Left to its best match, a patch of wall between someone's legs takes the
+    person's track when their legs vanish behind a passer, and the person, coming out, a new one."""
+    n = len(observations)
+    if n < 2:
+        return
+    boxes, _depth, across, down, apart = _pairwise(observations)
+    areas = np.array([o.area for o in observations], dtype=np.float64)
+    own = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
+    hosts = (np.maximum(across, 0) * np.maximum(down, 0) >= ABSORB_SHARE * own[:, None]) \
+        & (areas[None, :] >= ENCLOSING_AREA * areas[:, None]) & (apart <= ENCLOSED_DEPTH_M)  # piece × host
+    for j in np.flatnonzero(hosts.any(axis=1))[np.argsort(-areas[hosts.any(axis=1)], kind="stable")].tolist():
+        matched = [k for k in np.flatnonzero(hosts[j]).tolist() if result[k] is not None]
+        if matched:  # (the larger first: a host's own object is settled before its pieces take it)
+            result[j] = result[max(matched, key=lambda k: areas[k])]
 
 
 def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
