@@ -115,6 +115,21 @@ def test_stacked_halves_share_the_object_and_its_track_is_the_box_around_them():
     assert tracker.update([obs((200, 100, 300, 400))], T0 + 6 * FRAME).ids == [first]
 
 
+def test_a_track_selected_between_frames_has_its_published_position_as_the_targets():
+    """Selected after the frame, the target's position is the track's own (the mean over its
+    pieces), not the position of one of them."""
+    tracker = Tracker(TrackingParams(reidentify=False))
+    first = _walk_in(tracker, (200, 100, 300, 400))
+    upper, lower = obs((200, 100, 300, 250), 2.0), obs((202, 252, 300, 400), 2.2)
+    frame = tracker.update([upper, lower], T0 + 5 * FRAME)
+    assert frame.ids == [first, first]
+    tracker.select_none()
+    tracker.select_track(first)
+    (track,) = frame.tracks
+    assert tracker.target_json()["position_m"] == track["position_m"]
+    assert tracker.target_json()["position_m"] != list(upper.centroid_m)
+
+
 def test_halves_at_different_depths_or_side_by_side_do_not_share():
     tracker = Tracker(TrackingParams(reidentify=False))
     first = _walk_in(tracker, (200, 100, 300, 400))

@@ -1039,7 +1039,8 @@ class Tracker:
         """The last frame's outcome, with the target as selected now (a selection may have come since)."""
         frame = self._last
         if frame is not None and frame.target != self.target:
-            position = next((o.centroid_m for o, i in zip(frame.observations, frame.ids) if i == self.target), None)
+            # the track's published position: the mean over its pieces, as in :meth:`_publish`
+            position = next((tuple(t["position_m"]) for t in frame.tracks if t["id"] == self.target), None)
             frame = self._last = replace(frame, target=self.target, target_position=position)
         return frame
 
