@@ -1150,10 +1150,15 @@ def _bridged(observations: Sequence[Observation]) -> np.ndarray:
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
     """N×N: one box lying mostly (``ABSORB_SHARE``) inside the other at about its depth (within
     ``MOVED_ON_M``) — an arm or the far leg inside a person's silhouette, not someone beside them."""
-    boxes, _depth, across, down, apart = _pairwise(observations)
-    common = np.maximum(across, 0) * np.maximum(down, 0)
-    area = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
-    return (common >= ABSORB_SHARE * np.minimum(area[:, None], area[None, :])) & (apart <= MOVED_ON_M)
+    inside = _inside(observations)
+    return (inside | inside.T) & (_pairwise(observations)[4] <= MOVED_ON_M)
+
+
+def _inside(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: box i lies mostly (``ABSORB_SHARE`` of its area) inside box j."""
+    boxes, _depth, across, down, _apart = _pairwise(observations)
+    own = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
+    return np.maximum(across, 0) * np.maximum(down, 0) >= ABSORB_SHARE * own[:, None]
 
 
 _Pairwise = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -1205,17 +1210,16 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
     times its pixels, at its depth (``ENCLOSED_DEPTH_M``), gets that cluster's object (of several,
     the largest's). Left to its best match, a patch of wall between someone's legs takes the
     person's track when their legs vanish behind a passer, and the person, coming out, a new one."""
-    n = len(observations)
-    if n < 2:
+    if len(observations) < 2:
         return
-    boxes, _depth, across, down, apart = _pairwise(observations)
     areas = np.array([o.area for o in observations], dtype=np.float64)
-    own = np.maximum((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1]), 1.0)
-    hosts = (np.maximum(across, 0) * np.maximum(down, 0) >= ABSORB_SHARE * own[:, None]) \
-        & (areas[None, :] >= ENCLOSING_AREA * areas[:, None]) & (apart <= ENCLOSED_DEPTH_M)  # piece × host
-    for j in np.flatnonzero(hosts.any(axis=1))[np.argsort(-areas[hosts.any(axis=1)], kind="stable")].tolist():
+    hosts = _inside(observations) & (areas[None, :] >= ENCLOSING_AREA * areas[:, None]) \
+        & (_pairwise(observations)[4] <= ENCLOSED_DEPTH_M)  # piece × host
+    pieces = np.flatnonzero(hosts.any(axis=1))
+    # the larger first: a host's own object is settled before its pieces take it
+    for j in pieces[np.argsort(-areas[pieces], kind="stable")].tolist():
         matched = [k for k in np.flatnonzero(hosts[j]).tolist() if result[k] is not None]
-        if matched:  # (the larger first: a host's own object is settled before its pieces take it)
+        if matched:
             result[j] = result[max(matched, key=lambda k: areas[k])]
 
 
