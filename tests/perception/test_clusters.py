@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -14,6 +15,7 @@ from kinect_service.perception.clusters import (
     STAGES,
     DetectionParams,
     Intrinsics,
+    components,
     detect,
     floor_band,
     horizontal_surfaces,
@@ -97,13 +99,34 @@ def test_byte_propagation_is_depth_codecs_propagate():
     rng = np.random.default_rng(4)
     for i in range(100):
         h, w = rng.integers(1, 40, 2)
-        if i % 10 == 0:  # taller than one strip, and a part strip
+        if i % 10 == 0:  # tall ones too
             h = rng.integers(65, 200)
         a = rng.integers(0, 256, (h, w)).astype(np.uint8)
         a[rng.random((h, w)) < rng.random()] = 0
         assert np.array_equal(propagate_bytes(a), propagate(a, hole=0))
     with pytest.raises(ValueError):
         propagate_bytes(np.zeros((4, 4), np.uint16))
+
+
+def test_components_are_opencvs_with_stats():
+    """Labels, boxes, areas and centroids as ``cv2.connectedComponentsWithStats`` gives them."""
+    rng = np.random.default_rng(7)
+    images = [np.ones((5, 7), np.uint8), np.zeros((5, 7), np.uint8), np.eye(6, dtype=np.uint8) * 9]
+    for _ in range(60):
+        h, w = rng.integers(1, 60, 2)
+        noise = rng.random((h, w)).astype(np.float32)
+        blobs = cv2.GaussianBlur(noise, (0, 0), rng.uniform(0.5, 3)) if min(h, w) > 2 else noise
+        images.append(((blobs > np.median(blobs)) * rng.integers(1, 256, (h, w))).astype(np.uint8))
+    for image in images:
+        for connectivity in (4, 8):
+            count, labels, stats, centroids = cv2.connectedComponentsWithStats(image, connectivity=connectivity,
+                                                                               ltype=cv2.CV_32S)
+            ours_labels, ours_stats, ours_centroids = components(image, connectivity)
+            assert np.array_equal(ours_labels, labels)
+            assert ours_stats.shape == (count, 5) and ours_centroids.shape == (count, 2)
+            seen = stats[:, cv2.CC_STAT_AREA] > 0  # OpenCV fills a label without pixels with sentinels
+            assert np.array_equal(ours_stats[seen], stats[seen]) and not ours_stats[~seen].any()
+            assert np.array_equal(ours_centroids[seen], centroids[seen])
 
 
 def test_small_components_are_dropped():

@@ -16,7 +16,8 @@ The pipeline, per frame (all whole-array numpy/OpenCV):
    thicken the edges and close small gaps;
 5. the **minimum with the remapped image** (holes = 0), thresholded > 0: foreground is neither edge
    nor no-reading;
-6. **connected components** with their boxes (OpenCV), and components below ``min_area`` dropped.
+6. **connected components** (OpenCV's labels; their boxes, areas and centroids summed over runs,
+   :func:`components`), and components below ``min_area`` dropped.
 
 Beyond the paper (each switchable in :class:`DetectionParams`): depth-jump edges (``jump_m``),
 horizontal surfaces as background (``floor_deg``), and a band above the floor as background
@@ -44,6 +45,7 @@ __all__ = [
     "Detection",
     "DetectionParams",
     "Intrinsics",
+    "components",
     "detect",
     "floor_band",
     "horizontal_surfaces",
@@ -63,7 +65,7 @@ FLOOR_SLAB_M = 0.05  # the points within this of the lowest full bin are fitted
 FLOOR_FIT_POINTS = 1000  # at most
 FLOOR_BELOW_M = 0.1  # points this far below the plane are not noise: they are under it
 FLOOR_UNDER_SHARE = 0.02  # more of the image than this under it, and it is no floor
-STRIP_ROWS = 64  # rows per strip of the per-pixel arithmetic (:func:`horizontal_surfaces`, :func:`propagate_bytes`)
+STRIP_ROWS = 64  # rows per strip of :func:`horizontal_surfaces`' per-pixel arithmetic
 
 
 @dataclass(frozen=True, slots=True)
@@ -228,44 +230,28 @@ def propagate_bytes(image: np.ndarray) -> np.ndarray:
 
     Each hole takes its row's nearest non-zero value to the left; holes before a row's first value
     take the nearest to the right; rows without a value stay 0. The same result as
-    ``depth_codecs.holes.propagate(image, hole=0)``, computed as a running maximum of
-    ``(column + 1)·256 + value`` keys (holes key 0), so no gather is needed.
+    ``depth_codecs.holes.propagate(image, hole=0)``, computed per run of holes (about a tenth of a
+    Kinect frame's pixels) rather than per pixel.
     """
     if image.dtype != np.uint8 or image.ndim != 2:
         raise ValueError(f"expected a 2-D uint8 image, got {image.dtype} of shape {image.shape}")
-    height, width = image.shape
-    columns = _column_keys(width)
-    out = np.empty_like(image)
-    key = np.empty((min(STRIP_ROWS, height), width), np.int32)
-    for r0 in range(0, height, STRIP_ROWS):  # in strips, in place: half the time of whole-image temporaries
-        rows = image[r0:r0 + STRIP_ROWS]
-        k = key[:len(rows)]
-        np.add(columns, rows, out=k)
-        np.multiply(k, rows != 0, out=k)  # holes key 0
-        np.maximum.accumulate(k, axis=1, out=k)
-        np.bitwise_and(k, 0xFF, out=k)
-        out[r0:r0 + STRIP_ROWS] = k
-    lead = np.flatnonzero(image[:, 0] == 0)  # rows that start with a hole
+    width = image.shape[1]
+    flat = image.ravel()
+    out = image.copy()
+    holes = np.flatnonzero(flat == 0)
+    if holes.size == 0:
+        return out
+    # a run of holes starts after a value or at a row's first column
+    starts = np.flatnonzero((np.diff(holes, prepend=-2) != 1) | (holes % width == 0))
+    ends = np.append(starts[1:], holes.size)
+    first, last = holes[starts], holes[ends - 1]
+    value = flat[first - 1]  # the pixel left of each run (wrong for runs at a row's start: below)
+    lead = np.flatnonzero(first % width == 0)
     if lead.size:
-        flipped = image[lead, ::-1]
-        right = columns + flipped
-        right *= flipped != 0
-        np.maximum.accumulate(right, axis=1, out=right)
-        rows = out[lead]
-        before = rows == 0  # no value to the left (every value is ≥ 1)
-        rows[before] = (right[:, ::-1] & 0xFF)[before]
-        out[lead] = rows
+        after = last[lead]
+        value[lead] = np.where(after % width == width - 1, 0, flat[np.minimum(after + 1, flat.size - 1)])
+    out.ravel()[holes] = np.repeat(value, ends - starts)
     return out
-
-
-_COLUMN_KEYS: dict[int, np.ndarray] = {}
-
-
-def _column_keys(width: int) -> np.ndarray:
-    keys = _COLUMN_KEYS.get(width)
-    if keys is None:
-        keys = _COLUMN_KEYS[width] = np.arange(1, width + 1, dtype=np.int32) * 256
-    return keys
 
 
 def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams | None = None, *,
@@ -313,8 +299,7 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
                 cv2.bitwise_or(background, 1, dst=background, mask=band.view(np.uint8))
         cv2.bitwise_and(foreground, 0, dst=foreground, mask=background)
         clock.lap("floor_band")
-    _, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground, connectivity=params.connectivity,
-                                                                   ltype=cv2.CV_32S)
+    labels, stats, centroids = components(foreground, params.connectivity)
     if params.merge_m is not None:
         labels, stats, centroids = _merge(labels, stats, centroids, metres, params)
     clock.lap("components")
@@ -348,6 +333,46 @@ class _StageClock:
             now = time.perf_counter()
             self._timings[stage] = self._timings.get(stage, 0.0) + now - self._last
             self._last = now
+
+
+def components(foreground: np.ndarray, connectivity: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The connected components of a uint8 image's non-zero pixels: (labels, stats, centroids) as
+    ``cv2.connectedComponentsWithStats`` gives them (int32 labels, 0 = background; a label without
+    pixels has a zero stats row), in about half its time.
+
+    OpenCV's statistics pass visits every pixel. Side by side in a row, two pixels are connected in
+    either connectivity, so a row's label changes exactly where foreground and background alternate;
+    the statistics are summed over those runs (a few thousand a frame) instead.
+    """
+    count, labels = cv2.connectedComponents(foreground, connectivity=connectivity, ltype=cv2.CV_32S)
+    height, width = labels.shape
+    inside = cv2.compare(foreground, 0, cv2.CMP_GT)
+    change = np.empty((height, width), np.uint8)
+    change[:, 0] = 255
+    cv2.compare(inside[:, 1:], inside[:, :-1], cv2.CMP_NE, dst=change[:, 1:])
+    xy = cv2.findNonZero(change).reshape(-1, 2).astype(np.int64)  # each run's first pixel, in row order
+    x0, row = xy[:, 0], xy[:, 1]
+    start = row * width + x0
+    length = np.diff(start, append=height * width)
+    x1 = x0 + length
+    label = labels[row, x0]
+    area = np.bincount(label, weights=length, minlength=count)
+    left, top = np.full(count, width, np.int64), np.full(count, height, np.int64)
+    right, bottom = np.zeros(count, np.int64), np.zeros(count, np.int64)
+    np.minimum.at(left, label, x0)
+    np.maximum.at(right, label, x1)
+    np.minimum.at(top, label, row)
+    np.maximum.at(bottom, label, row + 1)
+    stats = np.empty((count, 5), np.int32)
+    stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP] = left, top
+    stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT] = right - left, bottom - top
+    stats[:, cv2.CC_STAT_AREA] = area
+    stats[area == 0] = 0
+    centroids = np.empty((count, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):  # a label without pixels: NaN, as OpenCV's
+        centroids[:, 0] = np.bincount(label, weights=length * (x0 + x1 - 1) / 2, minlength=count) / area
+        centroids[:, 1] = np.bincount(label, weights=length * row, minlength=count) / area
+    return labels, stats, centroids
 
 
 def _jumps(filled: np.ndarray, step: float) -> np.ndarray:
