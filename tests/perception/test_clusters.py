@@ -26,7 +26,7 @@ from kinect_service.perception.clusters import (
 CAL = Calibration()
 K = Intrinsics.from_calibration(CAL)
 H, W = 480, 640
-PLAIN = {"floor_deg": None, "floor_band_m": None, "merge_m": None, "jump_m": None}  # the paper's pipeline, nothing more
+PLAIN = {"floor_deg": None, "floor_band_m": None, "merge_m": None, "jump_m": None, "attach_m": None}  # the paper's pipeline, nothing more
 
 
 def wall(z: float = 3.0) -> np.ndarray:
@@ -136,6 +136,33 @@ def test_small_components_are_dropped():
     det = detect(m, K, DetectionParams(min_area=400, **PLAIN))
     assert cluster_at(det, 105, 105) is None
     assert cluster_at(det, 330, 230) is not None
+
+
+def test_a_small_piece_near_a_cluster_at_its_depth_joins_it():
+    """A foot beside the box someone walks behind joins their body; a piece 1 m behind, one too far
+    away, one too small or one too large does not."""
+    m = wall(5.0)
+    m[100:250, 300:340] = 2.5  # the body, above
+    m[250:330, 250:330] = 2.0  # the box in front of their legs
+    m[300:314, 330:344] = 2.55  # a foot beside the box: 50 rows below the body (0.22 m at 2.5 m)
+    m[300:314, 380:394] = 3.5  # a piece as near, 1 m behind
+    far = 340 + int(0.5 * K.fx / 2.5)  # 0.5 m right of the body
+    m[120:134, far:far + 14] = 2.5
+    m[196:203, 276:283] = 2.5  # 15 px inside the edges
+    attach = {**PLAIN, "attach_m": 0.2, "attach_gap_m": 0.35, "attach_min_area": 20}
+    plain = detect(m, K, DetectionParams(**PLAIN))
+    joined = detect(m, K, DetectionParams(**attach))
+    body, alone = cluster_at(joined, 320, 150), cluster_at(plain, 320, 150)
+    assert cluster_at(plain, 337, 307) is None and alone.bbox[3] <= 250
+    assert joined.labels[307, 337] == body.label
+    assert body.bbox[3] >= 311 and body.area > alone.area + 80
+    assert len(joined.clusters) == len(plain.clusters)
+    for u, v in ((387, 307), (far + 7, 127), (279, 199)):
+        assert joined.labels[v, u] != body.label and cluster_at(joined, u, v) is None
+    assert detect(m, K, DetectionParams(**{**attach, "attach_m": 1.5})).labels[307, 387] == body.label
+    assert detect(m, K, DetectionParams(**{**attach, "attach_gap_m": 0.6})).labels[127, far + 7] == body.label
+    assert detect(m, K, DetectionParams(**{**attach, "attach_min_area": 5})).labels[199, 279] == body.label
+    assert detect(m, K, DetectionParams(**{**attach, "attach_max_area": 50})).labels[307, 337] != body.label
 
 
 def test_mask32_is_the_box_scaled_to_32_by_32():
@@ -298,6 +325,8 @@ def test_merging_joins_parts_at_nearly_the_same_depth_only():
     ({"edge_low_m": 0.5, "edge_high_m": 0.2}, "edge_low_m"), ({"connectivity": 6}, "connectivity"),
     ({"floor_deg": 95}, "floor_deg"), ({"merge_m": 0}, "merge_m"), ({"min_area": 0}, "min_area"),
     ({"floor_band_m": 0}, "floor_band_m"), ({"floor_band_m": True}, "floor_band_m"),
+    ({"attach_m": 0}, "attach_m"), ({"attach_gap_m": -1}, "attach_gap_m"), ({"attach_min_area": 0}, "attach_min_area"),
+    ({"attach_min_area": 30, "attach_max_area": 20}, "attach_max_area"),
 ])
 def test_parameters_are_checked(mapping, field):
     with pytest.raises(ValueError, match=field):

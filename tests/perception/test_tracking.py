@@ -676,9 +676,11 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on(monke
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last == [person, person] and tracker.target == person and tracker.reacquired == 0
     # ...but when re-identification cannot tell, re-acquisition finds the body's new track (the legs,
-    # inside the body's box at its depth, would otherwise share its object: re-acquisition alone)
+    # inside the body's box at its depth and in its lower part, would otherwise share its object:
+    # re-acquisition alone)
     monkeypatch.setattr(tracking, "ON_PIECE", 0.0)
     monkeypatch.setattr(tracking, "ENCLOSING_AREA", math.inf)
+    monkeypatch.setattr(tracking, "BEHIND_ACROSS", math.inf)
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last[0] == person and last[1] != person  # the legs keep the old track; the body has a new one
     assert tracker.target == last[1] and tracker.reacquired == 1
@@ -1248,3 +1250,29 @@ def test_a_patch_inside_a_much_larger_clusters_box_at_its_depth_shares_its_track
     monkeypatch.setattr(tracking, "ENCLOSING_AREA", math.inf)
     wall_id, patch_id = run(5.45)
     assert patch_id != wall_id
+
+
+def test_a_trailing_leg_behind_the_body_shares_its_track(monkeypatch):
+    """A leg a stride sets behind the body, overlapping the body's lower part at about its depth,
+    shares the body's track; so does a body coming up above legs that kept the track. A piece
+    0.5 m behind, one beside the body, one level with its top, or one with the rule off does not."""
+    body = (300, 150, 340, 340)
+
+    def run(piece, piece_z: float, first=body, first_z: float = 4.75) -> tuple[int, int]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(10):
+            first_id = tracker.update([obs(first, first_z)], t).ids[0]
+            t += FRAME
+        ids = tracker.update([obs(first, first_z), obs(piece, piece_z)], t).ids
+        assert ids[0] == first_id
+        return first_id, ids[1]
+    leg = (295, 235, 355, 338)
+    assert len(set(run(leg, 4.93))) == 1
+    assert len(set(run(leg, 5.3))) == 2
+    assert len(set(run((345, 235, 400, 338), 4.93))) == 2  # beside
+    assert len(set(run((295, 150, 355, 250), 4.93))) == 2  # level with the body's top
+    legs = (300, 260, 340, 340)
+    assert len(set(run((298, 150, 345, 310), 4.8, first=legs, first_z=4.75))) == 1
+    monkeypatch.setattr(tracking, "BEHIND_ACROSS", math.inf)
+    assert len(set(run(leg, 4.93))) == 2

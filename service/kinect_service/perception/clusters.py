@@ -20,8 +20,9 @@ The pipeline, per frame (all whole-array numpy/OpenCV):
    :func:`components`), and components below ``min_area`` dropped.
 
 Beyond the paper (each switchable in :class:`DetectionParams`): depth-jump edges (``jump_m``),
-horizontal surfaces as background (``floor_deg``), and a band above the floor as background
-(``floor_band_m``, :func:`floor_band`).
+horizontal surfaces as background (``floor_deg``), a band above the floor as background
+(``floor_band_m``, :func:`floor_band`), and small components joined to a nearby cluster at their
+depth (``attach_m``).
 
 Each cluster carries its box ``[x0, y0, x1, y1]`` (x1, y1 exclusive), pixel area, pixel centroid, the
 3-D centroid in metres (mean of its back-projected points; every cluster pixel has a reading by
@@ -113,6 +114,15 @@ class DetectionParams:
             larger than this also counts as edge, metres; it closes the gaps Canny's non-maximum
             suppression leaves at T-junctions (a hand in front of another person's body), where a
             single missing edge pixel joins two people; None = off.
+        attach_m: beyond the paper: a small component (``attach_min_area`` to under
+            ``attach_max_area`` pixels, and under ``min_area``) joins the cluster nearest to it in
+            mean depth, if within this many metres of it and if their boxes come within
+            ``attach_gap_m`` (at the cluster's depth): a foot seen beside the box a person walks
+            behind, a hand parted from the arm by the edges; None = off.
+        attach_gap_m: how close the boxes must come, metres.
+        attach_min_area, attach_max_area: the sizes of component that join, pixels. Pieces nearly
+            as large as ``min_area`` stay apart: a piece that is a cluster in one frame and joins
+            its neighbour in the next would change that one's shape from frame to frame.
     """
 
     edge_low_m: float = 0.2
@@ -127,6 +137,10 @@ class DetectionParams:
     merge_min_area: int = 50
     jump_m: float | None = 0.2
     floor_band_m: float | None = 0.05
+    attach_m: float | None = 0.2
+    attach_gap_m: float = 0.35
+    attach_min_area: int = 20
+    attach_max_area: int = 200
 
     def __post_init__(self) -> None:
         for name in ("edge_low_m", "edge_high_m"):
@@ -157,6 +171,16 @@ class DetectionParams:
         if self.floor_band_m is not None and (isinstance(self.floor_band_m, bool) or not isinstance(self.floor_band_m, int | float)
                                               or not 0 < self.floor_band_m < 2):
             raise ValueError(f"floor_band_m must be None or metres in (0, 2), got {self.floor_band_m!r}")
+        if self.attach_m is not None and (isinstance(self.attach_m, bool) or not isinstance(self.attach_m, int | float)
+                                          or not 0 < self.attach_m < 100):
+            raise ValueError(f"attach_m must be None or metres in (0, 100), got {self.attach_m!r}")
+        if isinstance(self.attach_gap_m, bool) or not isinstance(self.attach_gap_m, int | float) \
+                or not 0 <= self.attach_gap_m < 100:
+            raise ValueError(f"attach_gap_m must be metres in [0, 100), got {self.attach_gap_m!r}")
+        if not isinstance(self.attach_min_area, int) or self.attach_min_area < 1:
+            raise ValueError(f"attach_min_area must be an integer >= 1, got {self.attach_min_area!r}")
+        if not isinstance(self.attach_max_area, int) or self.attach_max_area < self.attach_min_area:
+            raise ValueError(f"attach_max_area must be an integer >= attach_min_area, got {self.attach_max_area!r}")
         if isinstance(self.tilt_deg, bool) or not isinstance(self.tilt_deg, int | float) or not -90 < self.tilt_deg < 90:
             raise ValueError(f"tilt_deg must be degrees in (-90, 90), got {self.tilt_deg!r}")
 
@@ -171,7 +195,8 @@ class DetectionParams:
 
 @dataclass(frozen=True, slots=True)
 class Cluster:
-    """One connected component. ``label`` is its value in :attr:`Detection.labels`."""
+    """One connected component (with the small ones joined to it, ``attach_m``). ``label`` is its
+    value in :attr:`Detection.labels`."""
 
     bbox: tuple[int, int, int, int]
     area: int
@@ -299,7 +324,9 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
                 cv2.bitwise_or(background, 1, dst=background, mask=band.view(np.uint8))
         cv2.bitwise_and(foreground, 0, dst=foreground, mask=background)
         clock.lap("floor_band")
-    labels, stats, centroids = components(foreground, params.connectivity)
+    labels, stats, centroids, runs = _components(foreground, params.connectivity)
+    if params.attach_m is not None:
+        stats, centroids = _attach(labels, stats, centroids, runs, metres, intrinsics, params)
     if params.merge_m is not None:
         labels, stats, centroids = _merge(labels, stats, centroids, metres, params)
     clock.lap("components")
@@ -344,6 +371,35 @@ def components(foreground: np.ndarray, connectivity: int = 4) -> tuple[np.ndarra
     either connectivity, so a row's label changes exactly where foreground and background alternate;
     the statistics are summed over those runs (a few thousand a frame) instead.
     """
+    labels, stats, centroids, _ = _components(foreground, connectivity)
+    return labels, stats, centroids
+
+
+class _Runs:
+    """A label image's runs: each row's stretches of one label, in row order (flat ``start``,
+    ``length``, ``label``)."""
+
+    __slots__ = ("label", "length", "start")
+
+    def __init__(self, start: np.ndarray, length: np.ndarray, label: np.ndarray) -> None:
+        self.start, self.length, self.label = start, length, label
+
+    def sums(self, image: np.ndarray, count: int) -> np.ndarray:
+        """Each label's sum of ``image`` (same shape as the labels) over its pixels."""
+        return np.bincount(self.label, weights=np.add.reduceat(image.ravel(), self.start), minlength=count)
+
+    def relabel(self, labels: np.ndarray, new: np.ndarray) -> None:
+        """Give every pixel of label k the label ``new[k]``, in place, touching only the runs that change."""
+        moved = np.flatnonzero(new[self.label] != self.label)
+        if moved.size == 0:
+            return
+        start, length = self.start[moved], self.length[moved]
+        offsets = np.cumsum(length) - length  # where each run's pixels begin in the list of all moved pixels
+        pixels = np.arange(int(length.sum())) + np.repeat(start - offsets, length)
+        labels.ravel()[pixels] = np.repeat(new[self.label[moved]], length)
+
+
+def _components(foreground: np.ndarray, connectivity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Runs]:
     count, labels = cv2.connectedComponents(foreground, connectivity=connectivity, ltype=cv2.CV_32S)
     height, width = labels.shape
     inside = cv2.compare(foreground, 0, cv2.CMP_GT)
@@ -372,7 +428,7 @@ def components(foreground: np.ndarray, connectivity: int = 4) -> tuple[np.ndarra
     with np.errstate(invalid="ignore", divide="ignore"):  # a label without pixels: NaN, as OpenCV's
         centroids[:, 0] = np.bincount(label, weights=length * (x0 + x1 - 1) / 2, minlength=count) / area
         centroids[:, 1] = np.bincount(label, weights=length * row, minlength=count) / area
-    return labels, stats, centroids
+    return labels, stats, centroids, _Runs(start, length, label)
 
 
 def _jumps(filled: np.ndarray, step: float) -> np.ndarray:
@@ -445,7 +501,13 @@ def _merge(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, metres:
     if not joined:
         return labels, stats, centroids
     roots = np.array([root(i) for i in range(count)], dtype=np.int32)
-    labels = roots[labels]
+    return (roots[labels], *_regroup(stats, centroids, roots))
+
+
+def _regroup(stats: np.ndarray, centroids: np.ndarray, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The stats and centroids of groups of components, each component in group ``roots[k]`` (a
+    label of the group); the rows of labels no longer used become empty."""
+    count = len(stats)
     area = stats[:, cv2.CC_STAT_AREA].astype(np.int64)
     x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
     x1, y1 = x0 + stats[:, cv2.CC_STAT_WIDTH], y0 + stats[:, cv2.CC_STAT_HEIGHT]
@@ -459,13 +521,45 @@ def _merge(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, metres:
     total = np.bincount(roots, area, minlength=count)
     merged_centroids = np.zeros_like(centroids)
     for axis in (0, 1):
-        merged_centroids[:, axis] = np.bincount(roots, area * centroids[:, axis], minlength=count) / np.maximum(total, 1)
+        merged_centroids[:, axis] = np.bincount(roots, area * np.nan_to_num(centroids[:, axis]), minlength=count) / np.maximum(total, 1)
     has = total > 0
     out[has, cv2.CC_STAT_WIDTH] = right[has] - out[has, cv2.CC_STAT_LEFT]
     out[has, cv2.CC_STAT_HEIGHT] = bottom[has] - out[has, cv2.CC_STAT_TOP]
     out[:, cv2.CC_STAT_AREA] = total
     out[~has, :] = 0
-    return labels, out, merged_centroids
+    return out, merged_centroids
+
+
+def _attach(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, runs: _Runs, metres: np.ndarray,
+            intrinsics: Intrinsics, params: DetectionParams) -> tuple[np.ndarray, np.ndarray]:
+    """Components too small to be clusters join the cluster nearest in depth whose box comes within
+    ``attach_gap_m`` of theirs (at the cluster's depth) and whose mean depth is within ``attach_m``
+    of theirs. Relabels ``labels`` in place; returns the new stats and centroids."""
+    count = len(stats)
+    area = stats[:, cv2.CC_STAT_AREA]
+    big = np.flatnonzero(area >= params.min_area)
+    big = big[big > 0]
+    small = np.flatnonzero((area >= params.attach_min_area) & (area < min(params.min_area, params.attach_max_area)))
+    small = small[small > 0]
+    if big.size == 0 or small.size == 0:
+        return stats, centroids
+    with np.errstate(invalid="ignore"):  # the background's runs hold no-reading pixels: NaN
+        z = runs.sums(metres, count) / np.maximum(area, 1)
+    x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+    x1, y1 = x0 + stats[:, cv2.CC_STAT_WIDTH], y0 + stats[:, cv2.CC_STAT_HEIGHT]
+    s, b = small[:, None], big[None, :]
+    gap = np.maximum(np.maximum(x0[b] - x1[s], x0[s] - x1[b]), np.maximum(y0[b] - y1[s], y0[s] - y1[b]))
+    gap_m = np.maximum(gap, 0) * z[b] / intrinsics.fx
+    dz = np.abs(z[s] - z[b])
+    dz[(gap_m > params.attach_gap_m) | (dz > params.attach_m)] = np.inf
+    best = np.argmin(dz, axis=1)
+    joins = np.isfinite(dz[np.arange(small.size), best])
+    if not joins.any():
+        return stats, centroids
+    roots = np.arange(count, dtype=np.int32)
+    roots[small[joins]] = big[best[joins]]
+    runs.relabel(labels, roots)
+    return _regroup(stats, centroids, roots)
 
 
 def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: float, tilt_deg: float = 0.0) -> np.ndarray:

@@ -39,8 +39,10 @@ And, beyond the paper, for things that an occluder or the image border cuts into
 * **pieces share an object** (``share_pieces``): a cluster whose best object was taken by a piece
   of the same thing — stacked above or below it at its depth, or on the other side of a nearer
   cluster that cuts the two apart — takes that object too, as does an unmatched cluster entering
-  at a side border with a matched one there, and a small cluster inside a much larger one's box
-  at its depth (a patch of wall between someone's legs). The object keeps only its largest piece's
+  at a side border with a matched one there, a small cluster inside a much larger one's box
+  at its depth (a patch of wall between someone's legs), and an unmatched cluster overlapping a
+  matched one's lower part at its depth, or the other way round (a trailing leg behind the body,
+  or the body above the legs that kept the object). The object keeps only its largest piece's
   appearance, and its published track is the box around all its pieces;
 * **pieces joined again** (``absorb_pieces``): objects that vanish into a cluster (their last box
   inside it, at its depth) were pieces of what it shows whole; the oldest of them keeps its id;
@@ -126,6 +128,14 @@ CONTINUE_OVERLAP = 0.5
 #: thing in between parts them), is a piece of that one: a patch of wall between someone's legs
 ENCLOSING_AREA = 5.0
 ENCLOSED_DEPTH_M = 0.1
+#: two clusters at one depth (STACKED_M), one overlapping the other's lower part (BEHIND_ACROSS of
+#: the narrower one's width, BEHIND_DOWN of the shorter one's height, its top below BEHIND_TOP of the
+#: other's height), neither BEHIND_AREA times the other's pixels (a patch of a much larger thing is
+#: the rule above's), are pieces of one thing: a trailing leg a stride sets behind the body
+BEHIND_ACROSS = 0.75
+BEHIND_DOWN = 0.5
+BEHIND_TOP = 0.25
+BEHIND_AREA = 5.0
 
 
 class SelectionError(LookupError):
@@ -180,8 +190,9 @@ class TrackingParams:
         share_pieces: pieces of one thing may share an object in a frame (see the module doc):
             stacked, or split by a nearer cluster that covers the gap between them, or entering at a
             side border at depths within 4 %, or a small cluster inside a much larger one's box at
-            its depth (``ENCLOSING_AREA``, ``ENCLOSED_DEPTH_M``); the object keeps its largest
-            piece's appearance.
+            its depth (``ENCLOSING_AREA``, ``ENCLOSED_DEPTH_M``), or one overlapping the other's
+            lower part at its depth (``BEHIND_ACROSS``); the object keeps its largest piece's
+            appearance.
         continue_pieces: a cluster that comes off another (a part of it, or what is left of someone
             walking out of the image) keeps that one's object: an unmatched cluster lying mostly
             (``ABSORB_SHARE``) inside an object's box of the previous frame (around its clusters at
@@ -613,6 +624,7 @@ class Tracker:
             self._continue_pieces(observations, result)
         if share:
             _enclosed_share(observations, result)
+            _behind_share(observations, result)
         return result
 
     def _continue_pieces(self, observations: Sequence[Observation], result: list[int | None]) -> None:
@@ -1221,6 +1233,25 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
         matched = [k for k in np.flatnonzero(hosts[j]).tolist() if result[k] is not None]
         if matched:
             result[j] = result[max(matched, key=lambda k: areas[k])]
+
+
+def _behind_share(observations: Sequence[Observation], result: list[int | None]) -> None:
+    """Of two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``),
+    an unmatched one takes the matched one's object; of several, the largest's."""
+    if None not in result or len(observations) < 2:
+        return
+    boxes, _depth, across, down, apart = _pairwise(observations)
+    width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    areas = np.array([o.area for o in observations], dtype=np.float64)
+    lower = (boxes[:, None, 1] >= boxes[None, :, 1] + BEHIND_TOP * height[None, :])  # i in j's lower part
+    behind = (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
+        & (down >= BEHIND_DOWN * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M) \
+        & (np.maximum(areas[:, None], areas[None, :]) < BEHIND_AREA * np.minimum(areas[:, None], areas[None, :]))
+    for j in np.flatnonzero(behind.any(axis=1)).tolist():
+        if result[j] is None:
+            hosts = [k for k in np.flatnonzero(behind[j]).tolist() if result[k] is not None]
+            if hosts:
+                result[j] = result[max(hosts, key=lambda k: areas[k])]
 
 
 def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
