@@ -365,7 +365,7 @@ class _StageClock:
 def components(foreground: np.ndarray, connectivity: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The connected components of a uint8 image's non-zero pixels: (labels, stats, centroids) as
     ``cv2.connectedComponentsWithStats`` gives them (int32 labels, 0 = background; a label without
-    pixels has a zero stats row), in about half its time.
+    pixels has a zero stats row), in about three quarters of its time.
 
     OpenCV's statistics pass visits every pixel. Side by side in a row, two pixels are connected in
     either connectivity, so a row's label changes exactly where foreground and background alternate;
