@@ -209,8 +209,9 @@ class Cluster:
 @dataclass(frozen=True, slots=True)
 class Detection:
     """The clusters of one frame. ``labels`` (H×W int32) is the connected-component image: a
-    cluster's pixels hold its ``label``; 0 is edges and no-reading pixels, and components too small
-    to be clusters keep labels of their own.
+    cluster's pixels (those of the small components joined to it included, ``attach_m``) hold its
+    ``label``; 0 is edges and no-reading pixels, and the other components too small to be clusters
+    keep labels of their own.
 
     ``lo``, ``hi`` (metres) and ``alpha`` (bytes per metre) are the frame's remap; ``stages`` holds the
     intermediate images (remapped, filled, edges, foreground) when asked for.
@@ -532,9 +533,10 @@ def _regroup(stats: np.ndarray, centroids: np.ndarray, roots: np.ndarray) -> tup
 
 def _attach(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, runs: _Runs, metres: np.ndarray,
             intrinsics: Intrinsics, params: DetectionParams) -> tuple[np.ndarray, np.ndarray]:
-    """Components too small to be clusters join the cluster nearest in depth whose box comes within
-    ``attach_gap_m`` of theirs (at the cluster's depth) and whose mean depth is within ``attach_m``
-    of theirs. Relabels ``labels`` in place; returns the new stats and centroids."""
+    """Small components (``attach_min_area`` to ``attach_max_area``) join the cluster nearest in
+    depth whose box comes within ``attach_gap_m`` of theirs (at the cluster's depth) and whose mean
+    depth is within ``attach_m`` of theirs. Relabels ``labels`` in place; returns the new stats and
+    centroids."""
     count = len(stats)
     area = stats[:, cv2.CC_STAT_AREA]
     big = np.flatnonzero(area >= params.min_area)
