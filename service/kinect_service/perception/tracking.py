@@ -1230,9 +1230,9 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
     pieces = np.flatnonzero(hosts.any(axis=1))
     # the larger first: a host's own object is settled before its pieces take it
     for j in pieces[np.argsort(-areas[pieces], kind="stable")].tolist():
-        matched = [k for k in np.flatnonzero(hosts[j]).tolist() if result[k] is not None]
-        if matched:
-            result[j] = result[max(matched, key=lambda k: areas[k])]
+        object_id = _largest_host_object(hosts[j], result, areas)
+        if object_id is not None:
+            result[j] = object_id
 
 
 def _behind_share(observations: Sequence[Observation], result: list[int | None]) -> None:
@@ -1249,9 +1249,13 @@ def _behind_share(observations: Sequence[Observation], result: list[int | None])
         & (np.maximum(areas[:, None], areas[None, :]) < BEHIND_AREA * np.minimum(areas[:, None], areas[None, :]))
     for j in np.flatnonzero(behind.any(axis=1)).tolist():
         if result[j] is None:
-            hosts = [k for k in np.flatnonzero(behind[j]).tolist() if result[k] is not None]
-            if hosts:
-                result[j] = result[max(hosts, key=lambda k: areas[k])]
+            result[j] = _largest_host_object(behind[j], result, areas)
+
+
+def _largest_host_object(hosts: np.ndarray, result: list[int | None], areas: np.ndarray) -> int | None:
+    """The object of the largest matched cluster of ``hosts`` (a boolean row), None if none is matched."""
+    matched = [k for k in np.flatnonzero(hosts).tolist() if result[k] is not None]
+    return result[max(matched, key=lambda k: areas[k])] if matched else None
 
 
 def _whole_first(order: list[tuple[bool, float, int, int]], observations: Sequence[Observation]) \
