@@ -939,6 +939,50 @@ def test_a_piece_inside_a_persons_box_at_about_their_depth_is_not_someone_beside
     assert ids != [first]
 
 
+def test_a_trailing_leg_behind_a_persons_body_is_not_someone_beside_them():
+    """A leg 0.2 m behind a person's body, overlapping it across by more than half its width and
+    down by all its height, seen with them for 0.5 s on an object of its own, is a part of them:
+    when the body's cluster is gone and the leg is all there is, it is folded into the person. A
+    cluster overlapping them across by under half its width is someone beside them."""
+    def run(leg: tuple[int, int, int, int]) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, absorb_pieces=False,
+                                         join_pieces=False))
+        person, t = (200, 100, 300, 400), T0
+        for _ in range(20):
+            first = tracker.update([obs(person, 2.5)], t).ids[0]
+            t += FRAME
+        for _ in range(15):
+            ids = tracker.update([obs(person, 2.5), obs(leg, 2.7)], t).ids
+            t += FRAME
+        assert ids[0] == first and ids[1] != first
+        return first, tracker.update([obs(shifted(leg, dx=5, dy=-10), 2.65)], t).ids
+    first, ids = run((170, 260, 240, 400))  # 40 of its 70 px across inside the body's columns
+    assert ids == [first]
+    first, ids = run((140, 260, 225, 400))  # 25 of 85
+    assert ids != [first]
+
+
+def test_legs_coming_out_below_an_occluder_are_the_person_seen_whole_before():
+    """A person seen whole, hidden for a moment, then only their legs: the legs' 3-D centroid is
+    0.9 m below the whole's (beyond ``reidentify_m``), but they lie within the rows the person filled,
+    so their height says nothing of where the person is; they are folded into the person. Legs
+    reaching 30 px below those rows are something else."""
+    def run(legs: tuple[int, int, int, int]) -> tuple[int, list[int]]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(20):
+            first = tracker.update([obs((300, 40, 360, 440), 3.0)], t).ids[0]
+            t += FRAME
+        for _ in range(3):
+            tracker.update([], t)
+            t += FRAME
+        return first, tracker.update([obs(legs, 3.05)], t).ids
+    first, ids = run((305, 360, 355, 440))
+    assert ids == [first]
+    first, ids = run((305, 360, 355, 470))
+    assert ids != [first]
+
+
 def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_it_fits_best():
     """A person hidden behind someone shows first a fragment (a new, young object, seen beside them
     for a third of a second, so it is not folded into them), then both are hidden, then the person

@@ -800,14 +800,14 @@ class Tracker:
 
     def _count_beside(self, observations: Sequence[Observation], ids: list[int], last: int | None, now: int) -> None:
         """Add this frame's duration to every pair of objects seen together in it, except pieces of
-        one thing: stacked boxes (sharing at least half the narrower one's width, overlapping by at
-        most a quarter of the shorter one's height) at depths within ``STACKED_M`` — a head above a
-        body, legs below a torso an occluder cut off — and a box lying mostly inside the other at
-        about its depth (:func:`_enclosed`)."""
+        one thing: boxes sharing at least half the narrower one's width at depths within
+        ``STACKED_M``, however much they overlap down — a head above a body, legs below a torso an
+        occluder cut off, a trailing leg behind the body (two people that close would stand in each
+        other) — and a box lying mostly inside the other at about its depth (:func:`_enclosed`)."""
         if last is None or len(ids) < 2:
             return
         step = min(max(now - last, 0), TICKS_PER_S // 10)
-        beside = ~_stacked(observations)
+        beside = ~_stacked(observations, overlap_share=math.inf)
         beside &= ~_enclosed(observations)
         for i, j in zip(*np.nonzero(np.triu(beside, 1))):
             a, b = self._objects[ids[i]], self._objects[ids[j]]
@@ -877,7 +877,14 @@ class Tracker:
             owner = [o.id for o in older for _ in o.appearances]
             where = np.concatenate([a.centroid for a in apps]).reshape(-1, 3)
             centre = np.asarray(observations[i].centroid_m)
-            apart = np.linalg.norm(where - centre, axis=1)
+            box = np.asarray(observations[i].bbox, dtype=np.float64)
+            # a cluster within an appearance's rows may be a piece of what it showed whole (legs
+            # below an occluder): its height in it says nothing of where that thing is
+            rows = np.array([a.bbox[1::2] for a in apps])
+            level = (box[1] >= rows[:, 0] - SPLIT_SLACK_PX) & (box[3] <= rows[:, 1] + SPLIT_SLACK_PX)
+            offset = where - centre
+            offset[level, 1] = 0.0
+            apart = np.linalg.norm(offset, axis=1)
             near = apart <= p.reidentify_m
             deep = np.abs(where[:, 2] - centre[2])  # depth differences, metres
             if p.reidentify_motion:
@@ -888,11 +895,12 @@ class Tracker:
                 lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
                 v_m = np.array([velocities[k] if velocities[k] is not None else (0.0, 0.0, 0.0) for k in owner])
                 v_m[:, 1] = 0.0  # people walk: a vertical drift is their visible part changing (occluded)
-                ahead = where + v_m * lead[:, None]
-                near |= np.linalg.norm(ahead - centre, axis=1) <= p.reidentify_m
+                ahead = where + v_m * lead[:, None] - centre
+                ahead[level, 1] = 0.0
+                near |= np.linalg.norm(ahead, axis=1) <= p.reidentify_m
+                ahead += centre
                 deep = np.minimum(deep, np.abs(ahead[:, 2] - centre[2]))
             term = p.reidentify_depth_weight * deep
-            box = np.asarray(observations[i].bbox, dtype=np.float64)
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
                 rough = float(np.abs(apps[m].bbox - box).sum()) / p.diagonal + float(term[m])
@@ -1240,16 +1248,23 @@ def _behind_share(observations: Sequence[Observation], result: list[int | None])
     an unmatched one takes the matched one's object; of several, the largest's."""
     if None not in result or len(observations) < 2:
         return
+    behind = _behind(observations)
+    areas = np.array([o.area for o in observations], dtype=np.float64)
+    for j in np.flatnonzero(behind.any(axis=1)).tolist():
+        if result[j] is None:
+            result[j] = _largest_host_object(behind[j], result, areas)
+
+
+def _behind(observations: Sequence[Observation]) -> np.ndarray:
+    """N×N: two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``)
+    — a trailing leg behind the body."""
     boxes, _depth, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     areas = np.array([o.area for o in observations], dtype=np.float64)
     lower = (boxes[:, None, 1] >= boxes[None, :, 1] + BEHIND_TOP * height[None, :])  # i in j's lower part
-    behind = (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
+    return (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
         & (down >= BEHIND_DOWN * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M) \
         & (np.maximum(areas[:, None], areas[None, :]) < BEHIND_AREA * np.minimum(areas[:, None], areas[None, :]))
-    for j in np.flatnonzero(behind.any(axis=1)).tolist():
-        if result[j] is None:
-            result[j] = _largest_host_object(behind[j], result, areas)
 
 
 def _largest_host_object(hosts: np.ndarray, result: list[int | None], areas: np.ndarray) -> int | None:
