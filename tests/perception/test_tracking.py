@@ -1008,7 +1008,7 @@ def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_
     assert young in tracker.live_tracks()
 
 
-def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_depth():
+def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_depth(monkeypatch):
     """Two objects unseen for a second: a person 4.9 m away and a patch of wall 5.4 m away (seen
     between someone's legs). A new cluster 4.95 m away has almost the wall patch's box; the
     person's box is further off (0.25 against 0.02), but the wall is half a metre behind it."""
@@ -1023,6 +1023,11 @@ def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_dept
             tracker.update([], t)
             t += FRAME
         return person, wall, tracker.update([obs((378, 245, 422, 335), 4.95)], t).ids
+    person, wall, ids = run(1.0)
+    assert ids == [person]
+    person, wall, ids = run(0.0)  # the wall is beyond REIDENTIFY_DEPTH_M of the cluster: the weight does not matter
+    assert ids == [person]
+    monkeypatch.setattr(tracking, "REIDENTIFY_DEPTH_M", math.inf)
     person, wall, ids = run(1.0)
     assert ids == [person]
     person, wall, ids = run(0.0)
@@ -1096,11 +1101,13 @@ def test_of_two_clusters_fitting_someone_who_comes_back_the_whole_takes_them_not
     assert ids[0] == person
 
 
-def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_it():
+def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_it(monkeypatch):
     """A crate hidden for a third of a second (a passer in front of it); a person's legs come out
-    0.44 m behind it with a box not far from the crate's (0.23 of the diagonal): at 1.25 per metre
-    of depth difference they are someone else; at 1.0 they fold into the crate."""
-    def run(weight: float) -> tuple[int, list[int]]:
+    0.44 m behind it with a box not far from the crate's (0.23 of the diagonal): beyond
+    ``REIDENTIFY_DEPTH_M``, they are someone else whatever the depth weight; 0.24 m behind, they
+    would be the crate. Without that limit, at 1.25 per metre of depth difference they are someone
+    else; at 1.0 they fold into the crate."""
+    def run(weight: float, z: float = 3.8) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(reidentify_depth_weight=weight, share_pieces=False, continue_pieces=False,
                                          absorb_pieces=False))
         t = T0
@@ -1110,7 +1117,13 @@ def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_i
         for _ in range(10):
             tracker.update([], t)
             t += FRAME
-        return crate, tracker.update([obs((40, 200, 100, 388), 3.8)], t).ids
+        return crate, tracker.update([obs((40, 200, 100, 388), z)], t).ids
+    for weight in (1.25, 1.0, 0.0):
+        crate, ids = run(weight)
+        assert ids != [crate]
+    crate, ids = run(1.25, z=3.6)
+    assert ids == [crate]
+    monkeypatch.setattr(tracking, "REIDENTIFY_DEPTH_M", math.inf)
     crate, ids = run(1.25)
     assert ids != [crate]
     crate, ids = run(1.0)

@@ -123,6 +123,9 @@ TOUCH_PX = 8
 #: a part coming off may overlap the object's other clusters by this share of the shorter one's
 #: height and still count as above or below them (an arm hanging beside the legs)
 CONTINUE_OVERLAP = 0.5
+#: re-identification: a new object's cluster is at most this far in depth from where an older object
+#: was seen, or would be now had it walked on (a person's leg is not the crate they walk past)
+REIDENTIFY_DEPTH_M = 0.3
 #: a small cluster lying mostly (ABSORB_SHARE) inside the box of one with at least ENCLOSING_AREA
 #: times its pixels, their depths within ENCLOSED_DEPTH_M (under the edges' 0.2 m: only the nearer
 #: thing in between parts them), is a piece of that one: a patch of wall between someone's legs
@@ -900,6 +903,7 @@ class Tracker:
                 near |= np.linalg.norm(ahead, axis=1) <= p.reidentify_m
                 ahead += centre
                 deep = np.minimum(deep, np.abs(ahead[:, 2] - centre[2]))
+            near &= deep <= REIDENTIFY_DEPTH_M
             term = p.reidentify_depth_weight * deep
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
