@@ -676,11 +676,12 @@ def test_the_target_is_reacquired_on_the_track_its_whole_body_came_back_on(monke
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last == [person, person] and tracker.target == person and tracker.reacquired == 0
     # ...but when re-identification cannot tell, re-acquisition finds the body's new track (the legs,
-    # inside the body's box at its depth and in its lower part, would otherwise share its object:
-    # re-acquisition alone)
+    # inside the body's box at its depth and in its lower part, would otherwise share its object, or
+    # the body take theirs: re-acquisition alone)
     monkeypatch.setattr(tracking, "ON_PIECE", 0.0)
     monkeypatch.setattr(tracking, "ENCLOSING_AREA", math.inf)
     monkeypatch.setattr(tracking, "BEHIND_ACROSS", math.inf)
+    monkeypatch.setattr(tracking, "RIVAL_OVERLAP", math.inf)  # (the body would take the legs' object)
     person, last, tracker = _target_shrinks_to_its_legs(True)
     assert last[0] == person and last[1] != person  # the legs keep the old track; the body has a new one
     assert tracker.target == last[1] and tracker.reacquired == 1
@@ -981,6 +982,22 @@ def test_legs_coming_out_below_an_occluder_are_the_person_seen_whole_before():
     assert ids == [first]
     first, ids = run((305, 360, 355, 470))
     assert ids != [first]
+
+
+def test_of_two_overlapping_clusters_wanting_one_object_the_larger_takes_it():
+    """A person seen as their lower part; then a leg piece fitting that view best and their upper
+    part overlapping 60 % of the leg's box: the upper part, the larger, keeps the person's id. Overlapping the leg's box by a tenth, the larger is beside it, and the better fit wins."""
+    def run(large: tuple[int, int, int, int]) -> tuple[int, list[int]]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(20):
+            first = tracker.update([obs((300, 200, 330, 400), 3.0)], t).ids[0]
+            t += FRAME
+        return first, tracker.update([obs((300, 240, 320, 400), 3.0), obs(large, 3.0)], t).ids
+    first, ids = run((308, 100, 345, 400))  # (too little across for a trailing leg: BEHIND_ACROSS)
+    assert ids[1] == first
+    first, ids = run((318, 100, 350, 400))
+    assert ids[0] == first and ids[1] != first
 
 
 def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_it_fits_best():

@@ -14,8 +14,9 @@ object O:
 
 A cluster's best object is a match when its d_final is below ``match_threshold``. An object gets at
 most one cluster per frame: pairs are taken greedily by increasing d_final, and a cluster whose best
-object was taken looks again among the others. Unmatched clusters start new objects; objects not seen
-for ``forget_s`` are forgotten.
+object was taken looks again among the others (beyond the paper: of clusters wanting one object
+whose boxes overlap by half the smaller one's at one depth, the largest takes it, ``RIVAL_OVERLAP``).
+Unmatched clusters start new objects; objects not seen for ``forget_s`` are forgotten.
 
 Beyond the paper, switchable, using the 3-D centroids the clusters carry:
 
@@ -126,6 +127,9 @@ CONTINUE_OVERLAP = 0.5
 #: re-identification: a new object's cluster is at most this far in depth from where an older object
 #: was seen, or would be now had it walked on (a person's leg is not the crate they walk past)
 REIDENTIFY_DEPTH_M = 0.3
+#: matching: clusters whose boxes share this much of the smaller one's, at one depth (STACKED_M),
+#: wanting one object, are parts of one thing: the largest takes the object
+RIVAL_OVERLAP = 0.5
 #: a small cluster lying mostly (ABSORB_SHARE) inside the box of one with at least ENCLOSING_AREA
 #: times its pixels, their depths within ENCLOSED_DEPTH_M (under the edges' 0.2 m: only the nearer
 #: thing in between parts them), is a piece of that one: a patch of wall between someone's legs
@@ -600,6 +604,15 @@ class Tracker:
                 break
             i = min(pending, key=lambda j: choice[j][1])
             object_id = choice[i][0]
+            if share:
+                # of the clusters wanting it that overlap (RIVAL_OVERLAP) at its depth, the largest
+                # takes it: a person's upper part, not the leg piece beside it that fits a little better
+                z, box = observations[i].centroid_m[2], observations[i].bbox
+                rivals = [i] + [j for j in pending if j != i and choice[j][0] == object_id
+                                and abs(observations[j].centroid_m[2] - z) <= STACKED_M
+                                and _common_area(observations[j].bbox, box)
+                                >= RIVAL_OVERLAP * min(_box_area(observations[j].bbox), _box_area(box))]
+                i = max(rivals, key=lambda j: observations[j].area)
             result[i] = object_id
             taken.add(object_id)
             open_.discard(i)
