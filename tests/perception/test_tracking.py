@@ -1000,6 +1000,29 @@ def test_of_two_overlapping_clusters_wanting_one_object_the_larger_takes_it():
     assert ids[0] == first and ids[1] != first
 
 
+def test_someone_who_walked_behind_a_nearer_cluster_is_known_on_its_other_side():
+    """A person stands for 0.7 s beside a nearer passer, is hidden for a second, and comes out on the
+    passer's other side, 1.3 m from where they were seen: they may have walked behind the passer, and
+    they keep their id. With the passer standing elsewhere, nothing hid them on the way: someone new.
+    Hidden for a tenth of a second, they could not have gone round: someone new too."""
+    def run(passer: tuple[int, int, int, int], hidden: int = 30) -> tuple[int, list[int]]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(20):
+            first = tracker.update([obs((160, 100, 200, 400), 4.0), obs(passer, 1.8)], t).ids[0]
+            t += FRAME
+        for _ in range(hidden):
+            tracker.update([obs(passer, 1.8)], t)
+            t += FRAME
+        return first, tracker.update([obs((330, 100, 370, 400), 4.0), obs(passer, 1.8)], t).ids
+    first, ids = run((200, 0, 330, 480))
+    assert ids[0] == first
+    first, ids = run((420, 0, 550, 480))
+    assert ids[0] != first
+    first, ids = run((200, 0, 330, 480), hidden=3)
+    assert ids[0] != first
+
+
 def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_it_fits_best():
     """A person hidden behind someone shows first a fragment (a new, young object, seen beside them
     for a third of a second, so it is not folded into them), then both are hidden, then the person

@@ -28,12 +28,16 @@ Beyond the paper, switchable, using the 3-D centroids the clusters carry:
 * **re-identification** (``reidentify``): an object first seen less than ``reidentify_s`` ago whose
   cluster matches an older object not seen in this frame (d_bbox + d22 + the depth difference
   times ``reidentify_depth_weight`` below ``reidentify_threshold``, its 3-D centroid within
-  ``reidentify_m`` of one of the older object's appearances, the two not seen side by side for
-  longer than ``reidentify_overlap_s``) is folded into that older object, which keeps its id; an
-  established older object goes before a young one. This re-attaches a person to their track
-  after someone walked in front of them: during the occlusion the emerging part of them is a new
-  cluster while the vanishing part still carries the old object. Someone who walked out at a side
-  border is a candidate, for ``reenter_s``, for what comes in alone at that border.
+  ``reidentify_m`` of one of the older object's appearances, its depth within
+  ``REIDENTIFY_DEPTH_M``, the two not seen side by side for longer than ``reidentify_overlap_s``)
+  is folded into that older object, which keeps its id; an established older object goes before a
+  young one. This re-attaches a person to their track after someone walked in front of them: during
+  the occlusion the emerging part of them is a new cluster while the vanishing part still carries
+  the old object. A cluster within the rows of a view of the older object (legs below an occluder)
+  is measured across and in depth only; an established object unseen for ``HIDDEN_S``, seen last
+  across a nearer cluster from this one, is compared as if it had walked behind it to here. Someone
+  who walked out at a side border is a candidate, for ``reenter_s``, for what comes in alone at
+  that border.
 
 And, beyond the paper, for things that an occluder or the image border cuts into pieces:
 
@@ -130,6 +134,10 @@ REIDENTIFY_DEPTH_M = 0.3
 #: matching: clusters whose boxes share this much of the smaller one's, at one depth (STACKED_M),
 #: wanting one object, are parts of one thing: the largest takes the object
 RIVAL_OVERLAP = 0.5
+#: re-identification behind an occluder: an object unseen for this long may have walked behind a
+#: nearer cluster to the other side of it
+HIDDEN_S = 0.4
+_ACROSS = np.array([1.0, 0.0, 1.0, 0.0])  # a box's x coordinates
 #: a small cluster lying mostly (ABSORB_SHARE) inside the box of one with at least ENCLOSING_AREA
 #: times its pixels, their depths within ENCLOSED_DEPTH_M (under the edges' 0.2 m: only the nearer
 #: thing in between parts them), is a piece of that one: a patch of wall between someone's legs
@@ -900,6 +908,17 @@ class Tracker:
             level = (box[1] >= rows[:, 0] - SPLIT_SLACK_PX) & (box[3] <= rows[:, 1] + SPLIT_SLACK_PX)
             offset = where - centre
             offset[level, 1] = 0.0
+            # walked behind something: an established object unseen for HIDDEN_S, seen last at this
+            # cluster's depth across a nearer cluster from it and no farther than it could have
+            # walked since, is compared as if it stood here (an occluder hides all of the way)
+            hidden = {o.id for o in older if o.id not in seen_now and o.first_seen < young_after
+                      and now - o.last_seen >= HIDDEN_S * TICKS_PER_S}
+            behind = np.array([k in hidden for k in owner])
+            if behind.any():
+                walked = np.array([max(now - a.timestamp, 0) / TICKS_PER_S for a in apps]) * MOTION_MAX_MPS
+                behind &= (np.abs(offset[:, 2]) <= REIDENTIFY_DEPTH_M) & (np.abs(offset[:, 0]) <= p.reidentify_m + walked)
+                behind &= _hidden_between(np.array([a.bbox for a in apps]), where[:, 2], box, centre[2], observations)
+                offset[behind, 0] = 0.0
             apart = np.linalg.norm(offset, axis=1)
             near = apart <= p.reidentify_m
             deep = np.abs(where[:, 2] - centre[2])  # depth differences, metres
@@ -920,7 +939,12 @@ class Tracker:
             term = p.reidentify_depth_weight * deep
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
-                rough = float(np.abs(apps[m].bbox - box).sum()) / p.diagonal + float(term[m])
+                seen_box = apps[m].bbox
+                rough = float(np.abs(seen_box - box).sum())
+                if behind[m]:  # (or centred on this cluster: where it would be now)
+                    shift = ((box[0] + box[2]) - (seen_box[0] + seen_box[2])) / 2
+                    rough = min(rough, float(np.abs(seen_box + shift * _ACROSS - box).sum()))
+                rough = rough / p.diagonal + float(term[m])
                 if rough >= min(best.get(owner[m], p.reidentify_threshold), p.reidentify_threshold):
                     continue
                 d = rough + shapes[i].d22(apps[m].shape) / MASK_SIZE
@@ -1182,6 +1206,24 @@ def _bridged(observations: Sequence[Observation]) -> np.ndarray:
         & (depth[:, None, None] < np.minimum(depth[:, None], depth[None, :])[None] - STACKED_M)  # k covers i, j
     apart = gap_bottom > gap_top  # a gap between them, not an overlap
     return _stacked(observations, SHARE_ACROSS, STACKED_M, CONTINUE_OVERLAP) & apart & covers.any(axis=0)
+
+
+def _hidden_between(boxes: np.ndarray, depths: np.ndarray, box: np.ndarray, z: float,
+                    observations: Sequence[Observation]) -> np.ndarray:
+    """For each of ``boxes`` (M×4, at ``depths``): whether a cluster nearer than both it and ``box``
+    (at ``z``) by more than ``STACKED_M`` covers the columns between the two, overlapping both
+    vertically — something that walked from there to here could have stayed hidden behind it."""
+    if not observations:
+        return np.zeros(len(boxes), bool)
+    others = np.array([o.bbox for o in observations], dtype=np.float64)
+    near_z = np.array([o.centroid_m[2] for o in observations])
+    left = np.minimum(boxes[:, 2], box[2])  # the gap between the two boxes: [left, right]
+    right = np.maximum(boxes[:, 0], box[0])
+    ox0, oy0, ox1, oy1 = (others[:, k][None, :] for k in range(4))
+    covers = (ox0 <= left[:, None] + SPLIT_SLACK_PX) & (ox1 >= right[:, None] - SPLIT_SLACK_PX) \
+        & (oy0 < np.minimum(boxes[:, 3], box[3])[:, None]) & (oy1 > np.maximum(boxes[:, 1], box[1])[:, None]) \
+        & (near_z[None, :] < np.minimum(depths, z)[:, None] - STACKED_M)
+    return covers.any(axis=1) & (right > left)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
