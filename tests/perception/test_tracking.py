@@ -1023,6 +1023,29 @@ def test_someone_who_walked_behind_a_nearer_cluster_is_known_on_its_other_side()
     assert ids[0] != first
 
 
+def test_a_trailing_leg_reaching_up_to_the_hip_shares_the_object_of_a_body_with_its_head_apart():
+    """A person's head and body are two clusters on one object; a leg 0.2 m behind reaches up to
+    where the body piece begins, above that piece's upper quarter but below the person's: measured on
+    the person (head to feet), it is in their lower part and shares their object. Without the head
+    piece it reaches into the body's upper quarter and is someone else."""
+    legs = np.zeros((MASK_SIZE, MASK_SIZE), bool)
+    legs[:, :7] = legs[:, 25:] = True
+
+    def run(head: bool) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(match_threshold=0.15))  # (the leg fits no view: unmatched)
+        person = [obs((361, 191, 407, 342), 4.75)] + ([obs((370, 158, 390, 188), 4.75)] if head else [])
+        t = T0
+        for _ in range(20):
+            ids = tracker.update(person, t).ids
+            t += FRAME
+        assert len(set(ids)) == 1
+        return ids[0], tracker.update([*person, obs((333, 225, 405, 338), 4.95, legs)], t).ids
+    first, ids = run(head=True)
+    assert ids == [first] * 3
+    first, ids = run(head=False)
+    assert ids[0] == first and ids[1] != first
+
+
 def test_what_comes_back_whole_is_the_established_object_not_the_young_fragment_it_fits_best():
     """A person hidden behind someone shows first a fragment (a new, young object, seen beside them
     for a third of a second, so it is not folded into them), then both are hidden, then the person

@@ -1303,24 +1303,32 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
 
 
 def _behind_share(observations: Sequence[Observation], result: list[int | None]) -> None:
-    """Of two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``),
-    an unmatched one takes the matched one's object; of several, the largest's."""
+    """Of two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``;
+    a matched one's parts measured on the rows of all its object's clusters), an unmatched one takes
+    the matched one's object; of several, the largest's."""
     if None not in result or len(observations) < 2:
         return
-    behind = _behind(observations)
+    rows = np.array([o.bbox[1::2] for o in observations], dtype=np.float64)
+    # a matched cluster's upper part is its object's: the head may be a cluster of its own above it
+    for object_id in {k for k in result if k is not None}:
+        members = [k for k, owner in enumerate(result) if owner == object_id]
+        rows[members] = rows[members, 0].min(), rows[members, 1].max()
+    behind = _behind(observations, rows)
     areas = np.array([o.area for o in observations], dtype=np.float64)
     for j in np.flatnonzero(behind.any(axis=1)).tolist():
         if result[j] is None:
             result[j] = _largest_host_object(behind[j], result, areas)
 
 
-def _behind(observations: Sequence[Observation]) -> np.ndarray:
+def _behind(observations: Sequence[Observation], rows: np.ndarray | None = None) -> np.ndarray:
     """N×N: two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``)
-    — a trailing leg behind the body."""
+    — a trailing leg behind the body. ``rows`` (N×2, top and bottom) are what each one's upper and
+    lower parts are measured on, if not its own box's."""
     boxes, _depth, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     areas = np.array([o.area for o in observations], dtype=np.float64)
-    lower = (boxes[:, None, 1] >= boxes[None, :, 1] + BEHIND_TOP * height[None, :])  # i in j's lower part
+    top, tall = (boxes[:, 1], height) if rows is None else (rows[:, 0], rows[:, 1] - rows[:, 0])
+    lower = (boxes[:, None, 1] >= top[None, :] + BEHIND_TOP * tall[None, :])  # i in j's lower part
     return (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
         & (down >= BEHIND_DOWN * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M) \
         & (np.maximum(areas[:, None], areas[None, :]) < BEHIND_AREA * np.minimum(areas[:, None], areas[None, :]))
