@@ -902,10 +902,11 @@ class Tracker:
             where = np.concatenate([a.centroid for a in apps]).reshape(-1, 3)
             centre = np.asarray(observations[i].centroid_m)
             box = np.asarray(observations[i].bbox, dtype=np.float64)
+            seen_boxes = np.array([a.bbox for a in apps])
+            ages = np.array([max(now - a.timestamp, 0) for a in apps]) / TICKS_PER_S
             # a cluster within an appearance's rows may be a piece of what it showed whole (legs
             # below an occluder): its height in it says nothing of where that thing is
-            rows = np.array([a.bbox[1::2] for a in apps])
-            level = (box[1] >= rows[:, 0] - SPLIT_SLACK_PX) & (box[3] <= rows[:, 1] + SPLIT_SLACK_PX)
+            level = (box[1] >= seen_boxes[:, 1] - SPLIT_SLACK_PX) & (box[3] <= seen_boxes[:, 3] + SPLIT_SLACK_PX)
             offset = where - centre
             offset[level, 1] = 0.0
             # walked behind something: an established object unseen for HIDDEN_S, seen last at this
@@ -915,9 +916,9 @@ class Tracker:
                       and now - o.last_seen >= HIDDEN_S * TICKS_PER_S}
             behind = np.array([k in hidden for k in owner])
             if behind.any():
-                walked = np.array([max(now - a.timestamp, 0) / TICKS_PER_S for a in apps]) * MOTION_MAX_MPS
-                behind &= (np.abs(offset[:, 2]) <= REIDENTIFY_DEPTH_M) & (np.abs(offset[:, 0]) <= p.reidentify_m + walked)
-                behind &= _hidden_between(np.array([a.bbox for a in apps]), where[:, 2], box, centre[2], observations)
+                behind &= (np.abs(offset[:, 2]) <= REIDENTIFY_DEPTH_M) \
+                    & (np.abs(offset[:, 0]) <= p.reidentify_m + MOTION_MAX_MPS * ages)
+                behind &= _hidden_between(seen_boxes, where[:, 2], box, centre[2], observations)
                 offset[behind, 0] = 0.0
             apart = np.linalg.norm(offset, axis=1)
             near = apart <= p.reidentify_m
@@ -927,7 +928,7 @@ class Tracker:
                 for o in older:
                     if o.id not in velocities:
                         velocities[o.id] = o.velocity()
-                lead = np.array([min(max(now - a.timestamp, 0) / TICKS_PER_S, MOTION_HORIZON_S) for a in apps])
+                lead = np.minimum(ages, MOTION_HORIZON_S)
                 v_m = np.array([velocities[k] if velocities[k] is not None else (0.0, 0.0, 0.0) for k in owner])
                 v_m[:, 1] = 0.0  # people walk: a vertical drift is their visible part changing (occluded)
                 ahead = where + v_m * lead[:, None] - centre
@@ -939,7 +940,7 @@ class Tracker:
             term = p.reidentify_depth_weight * deep
             best: dict[int, float] = {}
             for m in np.flatnonzero(near).tolist():
-                seen_box = apps[m].bbox
+                seen_box = seen_boxes[m]
                 rough = float(np.abs(seen_box - box).sum())
                 if behind[m]:  # (or centred on this cluster: where it would be now)
                     shift = ((box[0] + box[2]) - (seen_box[0] + seen_box[2])) / 2
@@ -1213,10 +1214,7 @@ def _hidden_between(boxes: np.ndarray, depths: np.ndarray, box: np.ndarray, z: f
     """For each of ``boxes`` (M×4, at ``depths``): whether a cluster nearer than both it and ``box``
     (at ``z``) by more than ``STACKED_M`` covers the columns between the two, overlapping both
     vertically — something that walked from there to here could have stayed hidden behind it."""
-    if not observations:
-        return np.zeros(len(boxes), bool)
-    others = np.array([o.bbox for o in observations], dtype=np.float64)
-    near_z = np.array([o.centroid_m[2] for o in observations])
+    others, near_z = _pairwise(observations)[:2]
     left = np.minimum(boxes[:, 2], box[2])  # the gap between the two boxes: [left, right]
     right = np.maximum(boxes[:, 0], box[0])
     ox0, oy0, ox1, oy1 = (others[:, k][None, :] for k in range(4))
@@ -1313,25 +1311,16 @@ def _behind_share(observations: Sequence[Observation], result: list[int | None])
     for object_id in {k for k in result if k is not None}:
         members = [k for k, owner in enumerate(result) if owner == object_id]
         rows[members] = rows[members, 0].min(), rows[members, 1].max()
-    behind = _behind(observations, rows)
-    areas = np.array([o.area for o in observations], dtype=np.float64)
-    for j in np.flatnonzero(behind.any(axis=1)).tolist():
-        if result[j] is None:
-            result[j] = _largest_host_object(behind[j], result, areas)
-
-
-def _behind(observations: Sequence[Observation], rows: np.ndarray | None = None) -> np.ndarray:
-    """N×N: two clusters at one depth, one overlapping the other's lower part (see ``BEHIND_ACROSS``)
-    — a trailing leg behind the body. ``rows`` (N×2, top and bottom) are what each one's upper and
-    lower parts are measured on, if not its own box's."""
     boxes, _depth, across, down, apart = _pairwise(observations)
     width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
     areas = np.array([o.area for o in observations], dtype=np.float64)
-    top, tall = (boxes[:, 1], height) if rows is None else (rows[:, 0], rows[:, 1] - rows[:, 0])
-    lower = (boxes[:, None, 1] >= top[None, :] + BEHIND_TOP * tall[None, :])  # i in j's lower part
-    return (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
+    lower = (boxes[:, None, 1] >= rows[None, :, 0] + BEHIND_TOP * (rows[:, 1] - rows[:, 0])[None, :])  # i in j's lower part
+    behind = (lower | lower.T) & (across >= BEHIND_ACROSS * np.minimum(width[:, None], width[None, :])) \
         & (down >= BEHIND_DOWN * np.minimum(height[:, None], height[None, :])) & (apart <= STACKED_M) \
         & (np.maximum(areas[:, None], areas[None, :]) < BEHIND_AREA * np.minimum(areas[:, None], areas[None, :]))
+    for j in np.flatnonzero(behind.any(axis=1)).tolist():
+        if result[j] is None:
+            result[j] = _largest_host_object(behind[j], result, areas)
 
 
 def _largest_host_object(hosts: np.ndarray, result: list[int | None], areas: np.ndarray) -> int | None:
