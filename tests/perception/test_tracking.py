@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -922,22 +923,28 @@ def test_a_piece_inside_a_persons_box_at_about_their_depth_is_not_someone_beside
     with them for 0.5 s, is a part of them: when the person's cluster is gone and that piece is all
     there is, it is folded into the person. Seen beside them for as long, it would be someone else."""
     def run() -> tuple[int, list[int]]:
-        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, absorb_pieces=False))
-        person, t = (200, 100, 300, 400), T0
-        for _ in range(20):
-            first = tracker.update([obs(person, 2.5)], t).ids[0]
-            t += FRAME
-        arm = obs((230, 200, 260, 280), 2.85)
-        for _ in range(15):
-            ids = tracker.update([obs(person, 2.5), arm], t).ids
-            t += FRAME
-        assert ids[0] == first and ids[1] != first
-        return first, tracker.update([obs((222, 180, 268, 300), 2.6)], t).ids
+        return _piece_seen_with_a_person(obs((230, 200, 260, 280), 2.85), obs((222, 180, 268, 300), 2.6),
+                                         share_pieces=False, continue_pieces=False, absorb_pieces=False)
     first, ids = run()
     assert ids == [first]
     monkeypatch.setattr(tracking, "_enclosed", lambda observations: np.zeros((len(observations),) * 2, bool))
     first, ids = run()
     assert ids != [first]
+
+
+def _piece_seen_with_a_person(piece: Observation, alone: Observation, **params: Any) -> tuple[int, list[int]]:
+    """A person at 2.5 m seen alone for 20 frames, then with ``piece`` (its own object) for 15;
+    then only ``alone``. Returns the person's id and the ids of that last frame."""
+    tracker = Tracker(TrackingParams(**params))
+    person, t = (200, 100, 300, 400), T0
+    for _ in range(20):
+        first = tracker.update([obs(person, 2.5)], t).ids[0]
+        t += FRAME
+    for _ in range(15):
+        ids = tracker.update([obs(person, 2.5), piece], t).ids
+        t += FRAME
+    assert ids[0] == first and ids[1] != first
+    return first, tracker.update([alone], t).ids
 
 
 def test_a_trailing_leg_behind_a_persons_body_is_not_someone_beside_them():
@@ -946,17 +953,8 @@ def test_a_trailing_leg_behind_a_persons_body_is_not_someone_beside_them():
     when the body's cluster is gone and the leg is all there is, it is folded into the person. A
     cluster overlapping them across by under half its width is someone beside them."""
     def run(leg: tuple[int, int, int, int]) -> tuple[int, list[int]]:
-        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False, absorb_pieces=False,
-                                         join_pieces=False))
-        person, t = (200, 100, 300, 400), T0
-        for _ in range(20):
-            first = tracker.update([obs(person, 2.5)], t).ids[0]
-            t += FRAME
-        for _ in range(15):
-            ids = tracker.update([obs(person, 2.5), obs(leg, 2.7)], t).ids
-            t += FRAME
-        assert ids[0] == first and ids[1] != first
-        return first, tracker.update([obs(shifted(leg, dx=5, dy=-10), 2.65)], t).ids
+        return _piece_seen_with_a_person(obs(leg, 2.7), obs(shifted(leg, dx=5, dy=-10), 2.65), share_pieces=False,
+                                         continue_pieces=False, absorb_pieces=False, join_pieces=False)
     first, ids = run((170, 260, 240, 400))  # 40 of its 70 px across inside the body's columns
     assert ids == [first]
     first, ids = run((140, 260, 225, 400))  # 25 of 85
