@@ -1214,14 +1214,23 @@ def _hidden_between(boxes: np.ndarray, depths: np.ndarray, box: np.ndarray, z: f
     """For each of ``boxes`` (M×4, at ``depths``): whether a cluster nearer than both it and ``box``
     (at ``z``) by more than ``STACKED_M`` covers the columns between the two, overlapping both
     vertically — something that walked from there to here could have stayed hidden behind it."""
-    others, near_z = _pairwise(observations)[:2]
     left = np.minimum(boxes[:, 2], box[2])  # the gap between the two boxes: [left, right]
     right = np.maximum(boxes[:, 0], box[0])
-    ox0, oy0, ox1, oy1 = (others[:, k][None, :] for k in range(4))
-    covers = (ox0 <= left[:, None] + SPLIT_SLACK_PX) & (ox1 >= right[:, None] - SPLIT_SLACK_PX) \
-        & (oy0 < np.minimum(boxes[:, 3], box[3])[:, None]) & (oy1 > np.maximum(boxes[:, 1], box[1])[:, None]) \
-        & (near_z[None, :] < np.minimum(depths, z)[:, None] - STACKED_M)
-    return covers.any(axis=1) & (right > left)
+    covered = _covered(left, right, np.maximum(boxes[:, 1], box[1]), np.minimum(boxes[:, 3], box[3]),
+                       np.minimum(depths, z), observations)
+    return covered & (right > left)
+
+
+def _covered(left: np.ndarray, right: np.ndarray, top: np.ndarray, bottom: np.ndarray, depth: np.ndarray,
+             observations: Sequence[Observation]) -> np.ndarray:
+    """Elementwise over the (broadcast) arguments: whether a cluster of ``observations`` nearer
+    than ``depth`` by more than ``STACKED_M`` spans the columns ``left``..``right`` (within
+    ``SPLIT_SLACK_PX``) and reaches into the rows between ``top`` and ``bottom`` (what two things
+    beside each other both overlap vertically) — something in front that hides the gap."""
+    boxes, near_z = _pairwise(observations)[:2]
+    x0, y0, x1, y1 = boxes.T
+    return ((x0 <= left[..., None] + SPLIT_SLACK_PX) & (x1 >= right[..., None] - SPLIT_SLACK_PX)
+            & (y0 < bottom[..., None]) & (y1 > top[..., None]) & (near_z < depth[..., None] - STACKED_M)).any(axis=-1)
 
 
 def _enclosed(observations: Sequence[Observation]) -> np.ndarray:
@@ -1270,14 +1279,11 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     n = len(observations)
     boxes, depth, _across, _down, apart = _pairwise(observations)
     x0, y0, x1, y1 = boxes.T
-    left = x1[:, None]  # the gap between i's right side and j's left side (i left of j)
-    right = x0[None, :]
-    in_gap = (x0[:, None, None] <= left[None] + SPLIT_SLACK_PX) & (x1[:, None, None] >= right[None] - SPLIT_SLACK_PX)  # k, i, j
-    rows = np.minimum(y1[:, None], y1[None, :]) - np.maximum(y0[:, None], y0[None, :]) > 0  # k × i vertical overlap
-    nearer = depth[:, None, None] < np.minimum(depth[:, None], depth[None, :])[None] - STACKED_M
-    hides = in_gap & rows[:, :, None] & rows[:, None, :] & nearer
+    # the gap between i's right side and j's left side (i left of j)
+    hidden = _covered(x1[:, None], x0[None, :], np.maximum(y0[:, None], y0[None, :]),
+                      np.minimum(y1[:, None], y1[None, :]), np.minimum(depth[:, None], depth[None, :]), observations)
     pair = (x1[:, None] <= x0[None, :] + SPLIT_SLACK_PX) & (apart <= STACKED_M)
-    split = pair & hides.any(axis=0) & ~np.eye(n, dtype=bool)
+    split = pair & hidden & ~np.eye(n, dtype=bool)
     return split | split.T
 
 
