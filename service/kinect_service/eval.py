@@ -62,7 +62,7 @@ VISIBLE_PIXELS = 1500
 IOU_MATCH = 0.5
 INSIDE_SHARE = 0.5
 OUTLIER_M = 0.3
-OVERLAY_CAP = 400  # PNGs per run at most
+OVERLAY_LIMIT = 400  # PNGs per run at most, by default (--overlay-limit)
 #: PCD frames (PCL/OpenNI, registered to RGB): fx = fy = 525, principal point (319.5, 239.5)
 OPENNI_INTRINSICS = Intrinsics(525.0, 525.0, 319.5, 239.5)
 REPORT_KEYS = ("person_recall", "fragments_per_person", "unmatched_per_frame", "id_switches", "id_switches_per_1000",
@@ -207,14 +207,14 @@ def _project(point: Any, k: Intrinsics) -> tuple[float, float]:
 
 def evaluate_tracking(scene: str, seed: int = 1, frames: int = 1800, *,
                       detection: DetectionParams | None = None, tracking: TrackingParams | None = None,
-                      overlay_dir: Path | None = None, overlay_every: int = 30,
+                      overlay_dir: Path | None = None, overlay_every: int = 30, overlay_limit: int = OVERLAY_LIMIT,
                       progress: bool = False) -> dict[str, Any]:
     """Run and score one scene; returns the report (the keys of the JSON line)."""
     cv2.setNumThreads(1)  # timings for one core, as a worker uses it
     started = time.monotonic()
     cap = capture(scene, seed, frames)
     try:
-        report = _score(cap, detection, tracking, overlay_dir, overlay_every, progress)
+        report = _score(cap, detection, tracking, overlay_dir, overlay_every, overlay_limit, progress)
     finally:
         cap.close()
     report.update(scene=scene, seed=seed, frames_dropped=cap.dropped, wall_s=round(time.monotonic() - started, 1))
@@ -222,14 +222,14 @@ def evaluate_tracking(scene: str, seed: int = 1, frames: int = 1800, *,
 
 
 def _score(cap: Any, detection: DetectionParams | None, tracking: TrackingParams | None,
-           overlay_dir: Path | None, overlay_every: int, progress: bool) -> dict[str, Any]:
+           overlay_dir: Path | None, overlay_every: int, overlay_limit: int, progress: bool) -> dict[str, Any]:
     process = ClustersProcess(cap.calibration, detection)
     intrinsics = Intrinsics.from_calibration(cap.calibration)
     tracker = Tracker(tracking)
     ev = TrackingEval()
     target_id: int | None = None  # ground truth id of the target person
     selected = False
-    overlays = 0
+    overlays, limit_told = 0, False
     if overlay_dir is not None:
         overlay_dir.mkdir(parents=True, exist_ok=True)
     for index, data in enumerate(cap.frames):
@@ -254,7 +254,12 @@ def _score(cap: Any, detection: DetectionParams | None, tracking: TrackingParams
             selected = True
             update = tracker.current()  # the same frame, now with the target known
         event = _score_frame(ev, det, update, truth, visible, target_id if selected else None, index)
-        if overlay_dir is not None and overlays < OVERLAY_CAP and (index % overlay_every == 0 or event):
+        wanted = overlay_dir is not None and (index % overlay_every == 0 or bool(event))
+        if wanted and overlays == overlay_limit and not limit_told:
+            print(f"overlays: {overlay_limit} written, the limit (--overlay-limit); frame {index} and later not drawn",
+                  file=sys.stderr, flush=True)
+            limit_told = True
+        if wanted and overlays < overlay_limit:
             caption = f"#{index} seq {frame.seq}: {len(det.clusters)} clusters, target {tracker.target}"
             if event:
                 caption += f" - {event}"
@@ -465,6 +470,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--save-overlay", type=Path, metavar="DIR", help="write PNGs of clusters and tracks on the depth")
     p.add_argument("--overlay-every", type=int, default=30, metavar="N",
                    help="an overlay every N frames, plus frames with an ID switch or a lost target (default 30)")
+    p.add_argument("--overlay-limit", type=int, default=OVERLAY_LIMIT, metavar="N",
+                   help=f"write at most N overlays; a line on stderr says where they stopped (default {OVERLAY_LIMIT})")
     p.add_argument("--detect", action="append", metavar="NAME=VALUE", help="a detection parameter (repeatable)")
     p.add_argument("--track", action="append", metavar="NAME=VALUE", help="a tracking parameter (repeatable)")
     p.set_defaults(func=run)
@@ -504,6 +511,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--frames must be >= 1, got {args.frames}")
     report = evaluate_tracking(args.scene, args.seed, args.frames, detection=detection, tracking=tracking,
                                overlay_dir=args.save_overlay, overlay_every=max(1, args.overlay_every),
+                               overlay_limit=max(0, args.overlay_limit),
                                progress=not args.json)
     lines = [
         f"scene {args.scene}, seed {args.seed}: {report['frames']} frames ({report['frames_dropped']} dropped in capture)",

@@ -58,6 +58,15 @@ def test_eval_tracking_json_ends_with_the_documented_figures(tmp_path):
     assert image is not None and image.shape == (480, 640, 3)
 
 
+def test_eval_tracking_stops_overlays_at_the_limit_and_says_where(tmp_path):
+    overlays = tmp_path / "overlays"
+    done = kinectd("eval", "tracking", "--scene", "walk", "--frames", "12", "--save-overlay", str(overlays),
+                   "--overlay-every", "1", "--overlay-limit", "5")
+    assert sorted(p.name for p in overlays.glob("*.png")) == [f"frame{i:05d}.png" for i in range(5)]
+    assert "overlays: 5 written, the limit (--overlay-limit); frame 5 and later not drawn" in done.stderr
+    assert done.stderr.count("overlays:") == 1
+
+
 def test_eval_clusters_writes_an_overlay_per_real_frame(tmp_path):
     data = tmp_path / "real"
     picks = {

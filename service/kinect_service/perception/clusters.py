@@ -66,6 +66,7 @@ FLOOR_SLAB_M = 0.05  # the points within this of the lowest full bin are fitted
 FLOOR_FIT_POINTS = 1000  # at most
 FLOOR_BELOW_M = 0.1  # points this far below the plane are not noise: they are under it
 FLOOR_UNDER_SHARE = 0.02  # more of the image than this under it, and it is no floor
+ROW_SKIP_MARGIN = 1e-4  # rows whose lowest g is at least this are skipped (float error is far smaller)
 STRIP_ROWS = 64  # rows per strip of :func:`horizontal_surfaces`' per-pixel arithmetic
 
 
@@ -268,7 +269,9 @@ def propagate_bytes(image: np.ndarray) -> np.ndarray:
     if holes.size == 0:
         return out
     # a run of holes starts after a value or at a row's first column
-    starts = np.flatnonzero((np.diff(holes, prepend=-2) != 1) | (holes % width == 0))
+    breaks = np.diff(holes, prepend=-2) != 1
+    breaks[np.searchsorted(holes, np.flatnonzero(image[:, 0] == 0) * width)] = True
+    starts = np.flatnonzero(breaks)
     ends = np.append(starts[1:], holes.size)
     first, last = holes[starts], holes[ends - 1]
     value = flat[first - 1]  # the pixel left of each run (wrong for runs at a row's start: below)
@@ -632,9 +635,10 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     v = ((np.arange(h, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(intrinsics.fy))[:, None]
     u = ((np.arange(w, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(intrinsics.fx))[None, :]
     s = FLOOR_SAMPLE  # the floor is found on every s-th row and column
-    ys, xs = np.nonzero(flat[::s, ::s])
-    ys *= s
-    xs *= s
+    found = cv2.findNonZero(np.ascontiguousarray(flat[::s, ::s]).view(np.uint8))
+    if found is None:
+        return None
+    xs, ys = found.reshape(-1, 2).T * s
     z = metres[ys, xs]
     good = np.isfinite(z)
     ys, xs, z = ys[good], xs[good], z[good]
@@ -657,17 +661,28 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
     offset = float(normal @ centre)
     if offset > 0:  # the camera (the origin) on the positive side: points above the floor are > 0
         normal, offset = -normal, -offset
-    height_m = (np.float32(normal[0]) * u + np.float32(normal[1]) * v) + np.float32(normal[2])
-    height_m *= metres
+    # A point's height is z·g − offset, g the plane's normal along its pixel's ray (linear in u, v),
+    # and −offset the camera's height. Where g ≥ 0 the ray rises from the camera: no point on it is
+    # in the band, or under the floor. So only the rows where g < 0 somewhere are computed.
+    nu, nv, nz = (np.float32(c) for c in normal)
+    lowest_g = np.minimum(nu * u[0, 0], nu * u[0, -1]) + nv * v[:, 0] + nz
+    rows = np.flatnonzero(lowest_g < ROW_SKIP_MARGIN) if -offset > band_m else np.arange(h)
+    band = np.zeros((h, w), bool)
+    if rows.size == 0:
+        return band
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1  # one run of rows: g is linear in v
+    height_m = (nu * u + nv * v[r0:r1]) + nz
+    height_m *= metres[r0:r1]
     height_m -= np.float32(offset)  # every point's height above the plane
     # a floor has nothing under it: with the floor out of view the lowest surface may be a desk, and
     # a band at its height would cut through the cabinet beside it and the chair under it
-    grid = height_m[::s, ::s]
-    seen = np.isfinite(grid)
+    grid = height_m[(-r0) % s::s, ::s]  # the rows of the full image's every s-th
     with np.errstate(invalid="ignore"):
-        if np.count_nonzero((grid < -FLOOR_BELOW_M) & seen) > FLOOR_UNDER_SHARE * np.count_nonzero(seen):
+        if np.count_nonzero(grid < -FLOOR_BELOW_M) > FLOOR_UNDER_SHARE * np.count_nonzero(np.isfinite(metres[::s, ::s])):
             return None
-        return (height_m < band_m) & (height_m > -FLOOR_BELOW_M)
+        np.less(height_m, band_m, out=band[r0:r1])
+        band[r0:r1] &= height_m > -FLOOR_BELOW_M
+        return band
 
 
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,

@@ -778,7 +778,7 @@ class Tracker:
         computed again only after the views changed."""
         if self._view_shape is None:
             views = self._views
-            size = float(np.percentile([v.area * v.centroid[2] ** 2 for v in views], 90))
+            size = _percentile([float(v.area * v.centroid[2] ** 2) for v in views], 90)
             boxes = np.array([v.bbox for v in views], dtype=np.float64).reshape(-1, 4)
             self._view_shape = size, np.stack([boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]], axis=1)
         return self._view_shape
@@ -1173,6 +1173,20 @@ class Tracker:
                 if inside < 0.5 * max(_box_area(obs.bbox), 1) \
                         and (inside == 0 or abs(obs.centroid_m[2] - target.centroid_m[2]) > STACKED_M):
                     obj.apart = True
+
+
+def _percentile(values: Sequence[float], percent: float) -> float:
+    """``np.percentile(values, percent)`` (linear, to the bit) for a short list: numpy's costs a
+    tenth of a millisecond in calls alone, and the model's size is taken every frame."""
+    ordered = sorted(values)
+    n = len(ordered)
+    position = (n - 1) * (percent / 100)
+    below = math.floor(position)
+    if position >= n - 1:
+        return ordered[-1]
+    a, b = ordered[below], ordered[below + 1]
+    t = position - below
+    return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t  # numpy's two-sided lerp
 
 
 def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
