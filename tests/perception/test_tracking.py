@@ -858,6 +858,23 @@ def test_a_cluster_coming_in_beside_someone_at_the_border_is_not_taken_for_who_w
     assert ids[0] == first and person not in ids
 
 
+def test_someone_coming_back_in_at_the_border_in_two_pieces_one_above_the_other_is_known_again():
+    """Five seconds after someone walked out at the left border, their shoulder and their legs
+    come back in there as two clusters at their depth, one above the other (``chase`` seed 28,
+    frame 770: the passer, cut by their own arm): both are them. A cluster at the border beside
+    someone there is not alone there (the test above); one above the other, the two are one
+    person's pieces."""
+    tracker = Tracker(TrackingParams(forget_s=2.0, reenter_s=30.0))
+    t = T0
+    for k in range(20):
+        person = tracker.update([obs(_walking_out(k), 2.0)], t).ids[0]
+        t += FRAME
+    t += 5 * TICKS_PER_S
+    tracker.update([], t - FRAME)
+    shoulder, legs = obs((0, 100, 10, 220), 2.02, ellipse_mask()), obs((0, 270, 60, 480), 1.99)
+    assert tracker.update([shoulder, legs], t).ids == [person, person]
+
+
 def test_pieces_walking_out_together_come_back_as_the_one_seen_most(monkeypatch):
     """A person walks out with their legs on a track of their own (started as they left); only the
     person's track waits for them, so coming back legs first they are the person again."""
@@ -1243,12 +1260,36 @@ def test_pieces_a_nearer_cluster_bridges_join_once_the_older_is_established():
     assert ids[0] == person and ids[1] != person
 
 
+def test_a_piece_born_inside_a_persons_box_across_a_passer_joins_them():
+    """A passer 1 m nearer walks in front of an established person (``chase`` seed 38, frame 437):
+    the person's right side keeps their object, and their left side, a new object, joins it: the
+    two are on either side of the passer, at one depth, and the new one was first seen inside the
+    box the person had the frame before. Someone first seen beside that box (coming out from behind
+    the passer on the far side), or with nothing nearer between the two, stays apart."""
+    def run(left_x0: int, passer: bool = True) -> tuple[int, list[int]]:
+        tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
+        t = T0
+        for _ in range(40):  # 1.3 s: established
+            person = tracker.update([obs((200, 100, 300, 400), 3.0)], t).ids[0]
+            t += FRAME
+        left = obs((left_x0, 130, left_x0 + 35, 300), 3.05, ellipse_mask())
+        front = [obs((left_x0 + 35, 0, 275, 480), 2.0, ellipse_mask())] if passer else []
+        return person, tracker.update([obs((275, 100, 300, 400), 3.0), left, *front], t).ids
+    person, ids = run(200)
+    assert ids[:2] == [person, person] and ids[-1] != person
+    person, ids = run(150)  # first seen beside the box: someone else
+    assert ids[0] == person and ids[1] != person
+    person, ids = run(200, passer=False)
+    assert ids[0] == person and ids[1] != person
+
+
 def test_a_sliver_beside_the_legs_below_it_is_still_stacked_on_them(monkeypatch):
     """A passer's slanting edge leaves the target's torso as a 16 px sliver whose columns the legs
     below it do not share (``chase`` seed 15, frame 1764, boxes as seen): bridged by the passer,
     the legs join the target's object at once. Counted as stacked only with a share of the width
-    in common (SHARE_ACROSS 0.25, as before), the two pieces are two objects; so are they with the
-    sliver 40 px aside (more than a quarter of its width away)."""
+    in common (SHARE_ACROSS 0.25, as before), and not as the two sides of the passer either
+    (``SPLIT_BORN_INSIDE``), the two pieces are two objects; so are they with the sliver 40 px aside
+    (more than a quarter of its width away)."""
     def run(sliver_dx: int = 0) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(share_pieces=False, continue_pieces=False))
         t = T0
@@ -1263,6 +1304,7 @@ def test_a_sliver_beside_the_legs_below_it_is_still_stacked_on_them(monkeypatch)
     person, ids = run(sliver_dx=40)
     assert ids[1] != ids[0]
     monkeypatch.setattr(tracking, "SHARE_ACROSS", 0.25)
+    monkeypatch.setattr(tracking, "SPLIT_BORN_INSIDE", math.inf)  # nor as the two sides of the passer
     person, ids = run()
     assert ids[0] != ids[1]
 

@@ -151,6 +151,10 @@ BEHIND_ACROSS = 0.75
 BEHIND_DOWN = 0.5
 BEHIND_TOP = 0.25
 BEHIND_AREA = 5.0
+#: an object first seen (within ``reidentify_s``) with this share of its box inside an older one's
+#: box of the frame before, the two on either side of a passer since (:func:`_split`), is a piece of
+#: the older one: the side of a person a passer in front of them let come out
+SPLIT_BORN_INSIDE = 0.8
 
 
 class SelectionError(LookupError):
@@ -862,6 +866,7 @@ class Tracker:
         largest_now = {object_id: observations[i].area for object_id, i in largest.items()}
         velocities: dict[int, np.ndarray | None] = {}  # per object, fitted once a frame
         pairs: list[tuple[float, int, int]] = []
+        stacked = _stacked(observations, overlap_share=math.inf)
         for i in young:
             newcomer = self._objects[ids[i]]
             # two objects seen side by side for longer than reidentify_overlap_s are two things (a
@@ -882,9 +887,10 @@ class Tracker:
             if side and not any(
                     ids[k] != ids[i] and _side(observations[k].bbox, p) == side
                     and abs(observations[k].centroid_m[2] - observations[i].centroid_m[2]) <= MOVED_ON_M
+                    and not (stacked[i, k] and self._objects[ids[k]].first_seen >= young_after)
                     for k in range(len(observations))):
-                # coming in alone at a side border (not a piece of someone there): who walked out
-                # at that border may be back
+                # coming in alone at a side border (not a piece of someone there; new pieces one
+                # above the other come in together): who walked out at that border may be back
                 back = [o for o, out in self._departed.values() if out == side and o.first_seen < newcomer.first_seen]
                 # and if only one walked out there at about this depth (forgotten or not), it is
                 # that one, whatever its first sliver looks like (an arm fits no whole view)
@@ -1028,18 +1034,24 @@ class Tracker:
         which keeps its id. (A torso and legs an occluder's edge cut apart, each matched to an object
         of its own since; left alone, the person's id would change whenever the other piece becomes
         the larger.) Pieces a nearer cluster bridges (:func:`_bridged`) join the same way once the
-        older is established."""
+        older is established, and so do the two sides of a passer (:func:`_split`) when the younger
+        was first seen inside the older one's box of the frame before (``SPLIT_BORN_INSIDE``)."""
         overlap = self.params.reidentify_overlap_s * TICKS_PER_S
         touching = _touching(observations)
-        pieces = touching | _bridged(observations)
+        bridged = _bridged(observations)
+        split = _split(observations)
+        pieces = touching | bridged | split
         established = self.params.reidentify_s * TICKS_PER_S
-        for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (both matrices are symmetric)
+        boxes_before = {t["id"]: t["bbox"] for t in self._last.tracks} if self._last is not None else {}
+        for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (the matrices are symmetric)
             a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
                 continue
             old, young = (a, b) if a.first_seen <= b.first_seen else (b, a)
             if not touching[i, j] and now - old.first_seen < established:
                 continue  # bridged pieces of a thing just come into view: the whole may be an older track's
+            if not (touching[i, j] or bridged[i, j]) and not _born_inside(young, boxes_before.get(old.id), now - established):
+                continue  # the two sides of a passer: a new piece must have come out of the older one's box
             self._fold(young, old)
             self.joined += 1
             ids = [old.id if k == young.id else k for k in ids]
@@ -1187,6 +1199,15 @@ def _percentile(values: Sequence[float], percent: float) -> float:
     a, b = ordered[below], ordered[below + 1]
     t = position - below
     return b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t  # numpy's two-sided lerp
+
+
+def _born_inside(young: _Object, box: Any, since: int) -> bool:
+    """Whether ``young`` was first seen after ``since`` (device ticks) with ``SPLIT_BORN_INSIDE`` of
+    its first box inside ``box`` (None: no box)."""
+    if box is None or young.first_seen < since:
+        return False
+    born = young.appearances[0].bbox
+    return _common_area(born, box) >= SPLIT_BORN_INSIDE * _box_area(born)
 
 
 def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
