@@ -37,7 +37,7 @@ Beyond the paper, switchable, using the 3-D centroids the clusters carry:
   is measured across and in depth only; an established object unseen for ``HIDDEN_S``, seen last
   across a nearer cluster from this one, is compared as if it had walked behind it to here. Someone
   who walked out at a side border is a candidate, for ``reenter_s``, for what comes in alone at
-  that border.
+  that border (or in new pieces one above the other).
 
 And, beyond the paper, for things that an occluder or the image border cuts into pieces:
 
@@ -57,7 +57,9 @@ And, beyond the paper, for things that an occluder or the image border cuts into
 * **pieces seen touching join** (``join_pieces``): two objects whose clusters touch one above the
   other at one depth, never seen beside each other, are one: the younger folds into the older. So
   are two stacked at one depth whose gap a nearer cluster covers (an arm across someone's middle),
-  once the older of them was first seen more than ``reidentify_s`` ago.
+  once the older of them was first seen more than ``reidentify_s`` ago, and two on either side of
+  a passer when the younger was first seen inside the older one's box of the frame before
+  (``SPLIT_BORN_INSIDE``: the side of someone a passer in front of them let come out).
 """
 
 from __future__ import annotations
