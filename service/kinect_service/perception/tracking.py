@@ -868,7 +868,8 @@ class Tracker:
         largest_now = {object_id: observations[i].area for object_id, i in largest.items()}
         velocities: dict[int, np.ndarray | None] = {}  # per object, fitted once a frame
         pairs: list[tuple[float, int, int]] = []
-        stacked = _stacked(observations, overlap_share=math.inf)
+        # (pieces one above the other, for those coming in at a side border)
+        stacked = _stacked(observations, overlap_share=math.inf) if any(_side(observations[i].bbox, p) for i in young) else None
         for i in young:
             newcomer = self._objects[ids[i]]
             # two objects seen side by side for longer than reidentify_overlap_s are two things (a
@@ -889,7 +890,7 @@ class Tracker:
             if side and not any(
                     ids[k] != ids[i] and _side(observations[k].bbox, p) == side
                     and abs(observations[k].centroid_m[2] - observations[i].centroid_m[2]) <= MOVED_ON_M
-                    and not (stacked[i, k] and self._objects[ids[k]].first_seen >= young_after)
+                    and not (stacked is not None and stacked[i, k] and self._objects[ids[k]].first_seen >= young_after)
                     for k in range(len(observations))):
                 # coming in alone at a side border (not a piece of someone there; new pieces one
                 # above the other come in together): who walked out at that border may be back
@@ -1044,7 +1045,7 @@ class Tracker:
         split = _split(observations)
         pieces = touching | bridged | split
         established = self.params.reidentify_s * TICKS_PER_S
-        boxes_before = {t["id"]: t["bbox"] for t in self._last.tracks} if self._last is not None else {}
+        boxes_before = {t["id"]: t["bbox"] for t in self._last.tracks} if self._last is not None and split.any() else {}
         for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (the matrices are symmetric)
             a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
