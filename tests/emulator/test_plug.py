@@ -25,8 +25,11 @@ def test_unplug_while_streaming(make_emu, pace):
     assert c.wait(lambda c: c.outstanding == 0, 5)  # every submitted transfer came back
     assert emu.plugged is False
     # Each of the 16 transfers ends either completing with NO_DEVICE (5) or, if it had completed
-    # just before the unplug, with its resubmission refused (-4).
-    assert 5 in c.statuses
+    # just before the unplug, with its resubmission refused (-4). Unpaced, the wire fills transfers
+    # as fast as they come, so on a loaded machine all 16 may be filled and waiting for the client's
+    # resubmission at the unplug (seen once in a clean-clone CI run); on the wire clock some are in flight.
+    if pace == "realtime":
+        assert 5 in c.statuses
     assert set(c.submit_errors) <= {-4}
     assert c.statuses.count(5) + len(c.submit_errors) == 16
     assert set(c.submit_all()) == {-4}
