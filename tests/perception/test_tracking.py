@@ -53,6 +53,19 @@ def shifted(bbox, dx: int = 0, dy: int = 0):
     return (x0 + dx, y0 + dy, x1 + dx, y1 + dy)
 
 
+def _seen_then_hidden(tracker: Tracker, clusters: list[Observation], seen: int, hidden: int) -> tuple[list[int], int]:
+    """``clusters`` seen for ``seen`` frames from T0, then nothing for ``hidden``: their ids, and the
+    next frame's time."""
+    t = T0
+    for _ in range(seen):
+        ids = tracker.update(clusters, t).ids
+        t += FRAME
+    for _ in range(hidden):
+        tracker.update([], t)
+        t += FRAME
+    return ids, t
+
+
 # --- identity over frames -------------------------------------------------------------------------
 def test_a_cluster_moving_a_little_keeps_its_id_over_frames():
     tracker = Tracker()
@@ -985,13 +998,7 @@ def test_legs_coming_out_below_an_occluder_are_the_person_seen_whole_before():
     reaching 30 px below those rows are something else."""
     def run(legs: tuple[int, int, int, int]) -> tuple[int, list[int]]:
         tracker = Tracker()
-        t = T0
-        for _ in range(20):
-            first = tracker.update([obs((300, 40, 360, 440), 3.0)], t).ids[0]
-            t += FRAME
-        for _ in range(3):
-            tracker.update([], t)
-            t += FRAME
+        (first,), t = _seen_then_hidden(tracker, [obs((300, 40, 360, 440), 3.0)], seen=20, hidden=3)
         return first, tracker.update([obs(legs, 3.05)], t).ids
     first, ids = run((305, 360, 355, 440))
     assert ids == [first]
@@ -1093,13 +1100,8 @@ def test_reidentification_tells_a_person_from_the_wall_patch_behind_them_by_dept
     def run(weight: float) -> tuple[int, int, list[int]]:
         tracker = Tracker(TrackingParams(reidentify_depth_weight=weight, share_pieces=False, continue_pieces=False,
                                          absorb_pieces=False))
-        t = T0
-        for _ in range(20):
-            person, wall = tracker.update([obs((350, 150, 410, 400), 4.9), obs((380, 250, 420, 330), 5.4)], t).ids
-            t += FRAME
-        for _ in range(30):
-            tracker.update([], t)
-            t += FRAME
+        (person, wall), t = _seen_then_hidden(tracker, [obs((350, 150, 410, 400), 4.9), obs((380, 250, 420, 330), 5.4)],
+                                              seen=20, hidden=30)
         return person, wall, tracker.update([obs((378, 245, 422, 335), 4.95)], t).ids
     person, wall, ids = run(1.0)
     assert ids == [person]
@@ -1188,13 +1190,7 @@ def test_reidentification_does_not_take_someone_0_44_m_behind_a_hidden_box_for_i
     def run(weight: float, z: float = 3.8) -> tuple[int, list[int]]:
         tracker = Tracker(TrackingParams(reidentify_depth_weight=weight, share_pieces=False, continue_pieces=False,
                                          absorb_pieces=False))
-        t = T0
-        for _ in range(20):
-            crate = tracker.update([obs((0, 307, 63, 388), 3.36)], t).ids[0]
-            t += FRAME
-        for _ in range(10):
-            tracker.update([], t)
-            t += FRAME
+        (crate,), t = _seen_then_hidden(tracker, [obs((0, 307, 63, 388), 3.36)], seen=20, hidden=10)
         return crate, tracker.update([obs((40, 200, 100, 388), z)], t).ids
     for weight in (1.25, 1.0, 0.0):
         crate, ids = run(weight)
