@@ -181,38 +181,6 @@ def test_mask32_is_the_box_scaled_to_32_by_32():
     assert mask32(thin).any()
 
 
-def test_mask32_is_opencvs_area_average_whatever_the_boxs_size():
-    """The coverage computed from the integral image decides like ``cv2.resize(INTER_AREA) >= 128``,
-    for boxes narrower than 32 (OpenCV interpolates there), exact multiples of 32, cells exactly half
-    covered and shapes covering no cell by half."""
-    def opencv(component: np.ndarray) -> np.ndarray:
-        small = cv2.resize(component.view(np.uint8) * np.uint8(255), (MASK_SIZE, MASK_SIZE), interpolation=cv2.INTER_AREA)
-        out = small >= 128
-        if not out.any():
-            out.flat[int(np.argmax(small))] = True
-        return out
-
-    rng = np.random.default_rng(11)
-    shapes = []
-    for _ in range(1500):
-        h, w = (int(n) for n in rng.integers(1, 300, 2))
-        if rng.random() < 0.2:
-            h, w = 32 * int(rng.integers(1, 8)), 32 * int(rng.integers(1, 8))
-        shape = np.zeros((h, w), np.uint8)
-        kind = rng.integers(4)
-        if kind == 0:
-            shape[:] = rng.random((h, w)) < rng.random()
-        elif kind == 1:
-            cv2.ellipse(shape, (w // 2, h // 2), (w // 2, h // 2), float(rng.integers(180)), 0, 360, 1, -1)
-        elif kind == 2:
-            shape[:, : w // 2] = 1  # half of the middle column's cells when w / 32 is odd
-        else:
-            shape[int(rng.integers(h)), :] = 1  # a line: under half of every cell
-        shape[0, 0] = 1
-        shapes.append(shape.astype(bool))
-    assert sum(not np.array_equal(mask32(s), opencv(s)) for s in shapes) == 0
-
-
 def pitched_floor(pitch_deg: float, camera_m: float = 0.9, wall_m: float = 6.0) -> np.ndarray:
     """Depth of an endless floor seen by a camera ``camera_m`` above it, pitched by ``pitch_deg``
     (positive up), with a wall ``wall_m`` away."""

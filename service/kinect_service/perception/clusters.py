@@ -227,48 +227,16 @@ class Detection:
 
 
 def mask32(component: np.ndarray) -> np.ndarray:
-    """A component's box-cropped boolean mask scaled to 32×32 (area average, ≥ half covered), as
-    ``cv2.resize(…, INTER_AREA) >= 128`` gives it.
+    """A component's box-cropped boolean mask scaled to 32×32 (area average, ≥ half covered).
 
     Never empty for a non-empty component: a thin one keeps at least its best-covered cell.
     """
     src = component.view(np.uint8) * np.uint8(255) if component.dtype == bool else component
-    covered = _covered_cells(src)
-    if covered is not None:
-        return covered
     small = cv2.resize(src, (MASK_SIZE, MASK_SIZE), interpolation=cv2.INTER_AREA)
     out = small >= 128
     if not out.any() and small.any():
         out.flat[int(np.argmax(small))] = True
     return out
-
-
-#: the 33×33 corners of the 32×32 cells as fractions of the box's width (``_CELL_X``) and height
-_CELL_X = np.ascontiguousarray(np.broadcast_to(np.arange(MASK_SIZE + 1, dtype=np.float32) / MASK_SIZE, (MASK_SIZE + 1,) * 2))
-_CELL_Y = np.ascontiguousarray(_CELL_X.T)
-HALF_MARGIN = 1e-4  # cells covered within this of half are left to OpenCV (whose float sums may round either way)
-
-
-def _covered_cells(src: np.ndarray) -> np.ndarray | None:
-    """``mask32`` of a 0/255 box at least 32 pixels each way, in half ``INTER_AREA``'s time; None where
-    that could differ from it (a cell about half covered, or none covered).
-
-    A cell's coverage is the area integral over it: the integral image interpolated bilinearly at its
-    corners (exact, a pixel being uniform inside). The corners are multiples of 1/32 pixel, which
-    ``cv2.remap``'s interpolation table holds exactly.
-    """
-    h, w = src.shape
-    if h < MASK_SIZE or w < MASK_SIZE:  # INTER_AREA enlarges by interpolation, not by area
-        return None
-    integral = cv2.integral(src, sdepth=cv2.CV_64F)
-    corners = cv2.remap(integral, _CELL_X * np.float32(w), _CELL_Y * np.float32(h), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-    cells = corners[1:, 1:] - corners[:-1, 1:] - corners[1:, :-1] + corners[:-1, :-1]
-    cells *= MASK_SIZE * MASK_SIZE / (255.0 * h * w)  # the share of each cell covered
-    if cv2.minMaxLoc(cv2.absdiff(cells, 0.5))[0] < HALF_MARGIN:
-        return None
-    out = cells > 0.5
-    return out if out.any() else None
 
 
 def _remap(metres: np.ndarray) -> tuple[np.ndarray, float, float, float]:
@@ -361,18 +329,14 @@ def detect(metres: np.ndarray, intrinsics: Intrinsics, params: DetectionParams |
         cv2.bitwise_and(foreground, 0, dst=foreground, mask=background)
         clock.lap("floor_band")
     labels, stats, centroids, runs = _components(foreground, params.connectivity)
-    clock.lap("components")
-    # each cluster's depth sums over its own pixels (attach_m compares depths before pieces join)
-    sums = {k: _DepthSums.of(k, stats[k], labels, metres) for k in _big(stats, params.min_area).tolist()}
-    clock.lap("describe")
     if params.attach_m is not None:
-        stats, centroids = _attach(labels, stats, centroids, runs, metres, sums, intrinsics, params)
+        stats, centroids = _attach(labels, stats, centroids, runs, metres, intrinsics, params)
     if params.merge_m is not None:
         labels, stats, centroids = _merge(labels, stats, centroids, metres, params)
-        sums = {}  # the groups' sums are taken afresh
     clock.lap("components")
-    clusters = [_describe(int(k), stats[k], centroids[k], labels, metres, intrinsics, sums.get(int(k)))
-                for k in _big(stats, params.min_area)]
+    keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= params.min_area)
+    keep = keep[keep > 0]  # component 0 is the background (edges and no-reading pixels)
+    clusters = [_describe(int(k), stats[k], centroids[k], labels, metres, intrinsics) for k in keep]
     clock.lap("describe")
     stages = None
     if keep_stages:
@@ -424,17 +388,19 @@ class _Runs:
     def __init__(self, start: np.ndarray, length: np.ndarray, label: np.ndarray) -> None:
         self.start, self.length, self.label = start, length, label
 
-    def pixels(self, runs: np.ndarray) -> np.ndarray:
-        """The flat indices of the pixels of the runs ``runs`` (positions in the run arrays), run after run."""
-        start, length = self.start[runs], self.length[runs]
-        offsets = np.cumsum(length) - length  # where each run's pixels begin in the list
-        return np.arange(int(length.sum())) + np.repeat(start - offsets, length)
+    def sums(self, image: np.ndarray, count: int) -> np.ndarray:
+        """Each label's sum of ``image`` (same shape as the labels) over its pixels."""
+        return np.bincount(self.label, weights=np.add.reduceat(image.ravel(), self.start), minlength=count)
 
     def relabel(self, labels: np.ndarray, new: np.ndarray) -> None:
         """Give every pixel of label k the label ``new[k]``, in place, touching only the runs that change."""
         moved = np.flatnonzero(new[self.label] != self.label)
-        if moved.size:
-            labels.ravel()[self.pixels(moved)] = np.repeat(new[self.label[moved]], self.length[moved])
+        if moved.size == 0:
+            return
+        start, length = self.start[moved], self.length[moved]
+        offsets = np.cumsum(length) - length  # where each run's pixels begin in the list of all moved pixels
+        pixels = np.arange(int(length.sum())) + np.repeat(start - offsets, length)
+        labels.ravel()[pixels] = np.repeat(new[self.label[moved]], length)
 
 
 def _components(foreground: np.ndarray, connectivity: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Runs]:
@@ -568,29 +534,22 @@ def _regroup(stats: np.ndarray, centroids: np.ndarray, roots: np.ndarray) -> tup
     return out, merged_centroids
 
 
-def _big(stats: np.ndarray, min_area: int) -> np.ndarray:
-    """The labels of the components that are clusters (component 0 is edges and no-reading pixels)."""
-    keep = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= min_area)
-    return keep[keep > 0]
-
-
 def _attach(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, runs: _Runs, metres: np.ndarray,
-            sums: dict[int, _DepthSums], intrinsics: Intrinsics, params: DetectionParams) -> tuple[np.ndarray, np.ndarray]:
+            intrinsics: Intrinsics, params: DetectionParams) -> tuple[np.ndarray, np.ndarray]:
     """Small components (``attach_min_area`` to ``attach_max_area``) join the cluster nearest in
     depth whose box comes within ``attach_gap_m`` of theirs (at the cluster's depth) and whose mean
-    depth is within ``attach_m`` of theirs. Relabels ``labels`` in place and adds the pieces' depth
-    sums to their clusters' ``sums``; returns the new stats and centroids."""
+    depth is within ``attach_m`` of theirs. Relabels ``labels`` in place; returns the new stats and
+    centroids."""
     count = len(stats)
     area = stats[:, cv2.CC_STAT_AREA]
-    big = _big(stats, params.min_area)
+    big = np.flatnonzero(area >= params.min_area)
+    big = big[big > 0]
     small = np.flatnonzero((area >= params.attach_min_area) & (area < min(params.min_area, params.attach_max_area)))
     small = small[small > 0]
     if big.size == 0 or small.size == 0:
         return stats, centroids
-    piece_sums = _piece_sums(runs, small, count, metres)  # Σz, Σz·u, Σz·v of each small component
-    z = np.zeros(count)
-    z[small] = piece_sums[0, small] / area[small]
-    z[big] = [sums[int(k)].z / area[k] for k in big]
+    with np.errstate(invalid="ignore"):  # the background's runs hold no-reading pixels: NaN
+        z = runs.sums(metres, count) / np.maximum(area, 1)
     x0, y0 = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
     x1, y1 = x0 + stats[:, cv2.CC_STAT_WIDTH], y0 + stats[:, cv2.CC_STAT_HEIGHT]
     s, b = small[:, None], big[None, :]
@@ -604,22 +563,8 @@ def _attach(labels: np.ndarray, stats: np.ndarray, centroids: np.ndarray, runs: 
         return stats, centroids
     roots = np.arange(count, dtype=np.int32)
     roots[small[joins]] = big[best[joins]]
-    for piece, k in zip(small[joins].tolist(), big[best[joins]].tolist()):
-        sums[k] = sums[k].plus(*piece_sums[:, piece])
     runs.relabel(labels, roots)
     return _regroup(stats, centroids, roots)
-
-
-def _piece_sums(runs: _Runs, pieces: np.ndarray, count: int, metres: np.ndarray) -> np.ndarray:
-    """3 × ``count``: Σz, Σz·u and Σz·v over the pixels of the components ``pieces`` (0 elsewhere)."""
-    chosen = np.zeros(count, bool)
-    chosen[pieces] = True
-    theirs = np.flatnonzero(chosen[runs.label])
-    pixels = runs.pixels(theirs)
-    label = np.repeat(runs.label[theirs], runs.length[theirs])
-    z = metres.ravel()[pixels].astype(np.float64)
-    v, u = np.divmod(pixels, metres.shape[1])
-    return np.stack([np.bincount(label, z, count), np.bincount(label, z * u, count), np.bincount(label, z * v, count)])
 
 
 def horizontal_surfaces(metres: np.ndarray, intrinsics: Intrinsics, max_deg: float, tilt_deg: float = 0.0) -> np.ndarray:
@@ -740,51 +685,26 @@ def floor_band(metres: np.ndarray, flat: np.ndarray, intrinsics: Intrinsics, ban
         return band
 
 
-class _DepthSums:
-    """A cluster's Σz, Σz·u and Σz·v over its pixels, and its box-cropped mask (255 on it) if the box
-    is still the one the sums were taken on."""
-
-    __slots__ = ("component", "z", "zu", "zv")
-
-    def __init__(self, z: float, zu: float, zv: float, component: np.ndarray | None) -> None:
-        self.z, self.zu, self.zv, self.component = z, zu, zv, component
-
-    @classmethod
-    def of(cls, k: int, stat: np.ndarray, labels: np.ndarray, metres: np.ndarray) -> _DepthSums:
-        """Over component ``k``'s pixels (all with a reading), from its depth's column and row sums."""
-        x0, y0 = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
-        x1, y1 = x0 + int(stat[cv2.CC_STAT_WIDTH]), y0 + int(stat[cv2.CC_STAT_HEIGHT])
-        component = cv2.compare(labels[y0:y1, x0:x1], k, cv2.CMP_EQ)  # 255 on the component
-        z = np.zeros(component.shape, np.float32)
-        cv2.copyTo(metres[y0:y1, x0:x1], component, z)
-        columns = cv2.reduce(z, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[0]
-        rows = cv2.reduce(z, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[:, 0]
-        return cls(float(columns.sum()), float(columns @ np.arange(x0, x1, dtype=np.float64)),
-                   float(rows @ np.arange(y0, y1, dtype=np.float64)), component)
-
-    def plus(self, z: float, zu: float, zv: float) -> _DepthSums:
-        """With a piece's sums added (the piece widens the box: no mask kept)."""
-        return _DepthSums(self.z + float(z), self.zu + float(zu), self.zv + float(zv), None)
-
-
 def _describe(k: int, stat: np.ndarray, centroid: np.ndarray, labels: np.ndarray, metres: np.ndarray,
-              intrinsics: Intrinsics, sums: _DepthSums | None = None) -> Cluster:
-    """Box, area, pixel and 3-D centroids and mask of component ``k`` (all its pixels have a reading).
-
-    The mean of x = z (u − cx) / fx over the pixels is (Σ z·u − cx Σ z) / (fx n), and likewise for y.
-    """
+              intrinsics: Intrinsics) -> Cluster:
+    """Box, area, pixel and 3-D centroids and mask of component ``k`` (all its pixels have a reading)."""
     x0, y0 = int(stat[cv2.CC_STAT_LEFT]), int(stat[cv2.CC_STAT_TOP])
     x1, y1 = x0 + int(stat[cv2.CC_STAT_WIDTH]), y0 + int(stat[cv2.CC_STAT_HEIGHT])
-    if sums is None:
-        sums = _DepthSums.of(k, stat, labels, metres)
-    component = sums.component
-    if component is None:
-        component = cv2.compare(labels[y0:y1, x0:x1], k, cv2.CMP_EQ)
+    component = cv2.compare(labels[y0:y1, x0:x1], k, cv2.CMP_EQ)  # 255 on the component
     n = float(stat[cv2.CC_STAT_AREA])
+    # Σ z, Σ z·u, Σ z·v over the component from its depth's column and row sums; then the mean of
+    # x = z (u − cx) / fx is (Σ z·u − cx Σ z) / (fx n), and likewise for y
+    z = np.zeros(component.shape, np.float32)
+    cv2.copyTo(metres[y0:y1, x0:x1], component, z)
+    columns = cv2.reduce(z, 0, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[0]
+    rows = cv2.reduce(z, 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)[:, 0]
+    sum_z = float(columns.sum())
+    sum_zu = float(columns @ np.arange(x0, x1, dtype=np.float64))
+    sum_zv = float(rows @ np.arange(y0, y1, dtype=np.float64))
     return Cluster(
         bbox=(x0, y0, x1, y1), area=int(n),
         centroid_px=(float(centroid[0]), float(centroid[1])),
-        centroid_m=((sums.zu - intrinsics.cx * sums.z) / (intrinsics.fx * n),
-                    (sums.zv - intrinsics.cy * sums.z) / (intrinsics.fy * n), sums.z / n),
+        centroid_m=((sum_zu - intrinsics.cx * sum_z) / (intrinsics.fx * n),
+                    (sum_zv - intrinsics.cy * sum_z) / (intrinsics.fy * n), sum_z / n),
         mask32=mask32(component), label=k,
     )
