@@ -1408,6 +1408,32 @@ def test_a_patch_inside_a_much_larger_clusters_box_at_its_depth_shares_its_track
     assert patch_id != wall_id
 
 
+def test_legs_beside_a_cabinet_their_upper_body_merged_with_keep_their_track(monkeypatch):
+    """Someone stands beside a cabinet at about its depth; their upper body runs together with it,
+    and the cluster of both holds their legs' box. The legs keep the person's track, because they lie
+    outside the cabinet's box of the frame before; they took the cabinet's when the larger cluster's
+    box alone decided (``chase`` seed 56, frame 707)."""
+    cabinet, upper, legs = (540, 218, 629, 347), (505, 154, 530, 250), (505, 250, 539, 343)
+    thin = np.zeros((MASK_SIZE, MASK_SIZE), bool)
+    thin[:, 8:24] = True  # a leg's silhouette: half its box
+
+    def run() -> tuple[int, int, list[int]]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(30):
+            ids = tracker.update([obs(cabinet, 4.67), obs(upper, 4.77, thin), obs(legs, 4.8, thin)], t).ids
+            t += FRAME
+        cabinet_id, person_id = ids[0], ids[2]
+        assert ids[1] == person_id != cabinet_id
+        merged = tracker.update([obs((510, 154, 629, 347), 4.67), obs((507, 190, 539, 343), 4.76, thin)], t).ids
+        return cabinet_id, person_id, merged
+    cabinet_id, person_id, merged = run()
+    assert merged == [cabinet_id, person_id]
+    monkeypatch.setattr(Tracker, "_boxes_before", lambda self: {})
+    cabinet_id, person_id, merged = run()
+    assert merged == [cabinet_id, cabinet_id]
+
+
 def test_a_trailing_leg_behind_the_body_shares_its_track(monkeypatch):
     """A leg a stride sets behind the body, overlapping the body's lower part at about its depth,
     shares the body's track; so does a body coming up above legs that kept the track. A piece

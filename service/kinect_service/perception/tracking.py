@@ -653,7 +653,7 @@ class Tracker:
         if self.params.continue_pieces:
             self._continue_pieces(observations, result)
         if share:
-            _enclosed_share(observations, result)
+            _enclosed_share(observations, result, self._boxes_before())
             _behind_share(observations, result)
         return result
 
@@ -1045,7 +1045,7 @@ class Tracker:
         split = _split(observations)
         pieces = touching | bridged | split
         established = self.params.reidentify_s * TICKS_PER_S
-        boxes_before = {t["id"]: t["bbox"] for t in self._last.tracks} if self._last is not None and split.any() else {}
+        boxes_before = self._boxes_before() if split.any() else {}
         for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (the matrices are symmetric)
             a, b = self._objects.get(ids[i]), self._objects.get(ids[j])
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
@@ -1059,6 +1059,10 @@ class Tracker:
             self.joined += 1
             ids = [old.id if k == young.id else k for k in ids]
         return ids
+
+    def _boxes_before(self) -> dict[int, Any]:
+        """Each track's box in the previous frame."""
+        return {t["id"]: t["bbox"] for t in self._last.tracks} if self._last is not None else {}
 
     def _drop(self, piece: _Object, keeper: _Object) -> None:
         """``piece`` was a part of ``keeper``: it ends, what it was is the keeper's."""
@@ -1325,12 +1329,18 @@ def _split(observations: Sequence[Observation]) -> np.ndarray:
     return split | split.T
 
 
-def _enclosed_share(observations: Sequence[Observation], result: list[int | None]) -> None:
+def _enclosed_share(observations: Sequence[Observation], result: list[int | None],
+                    boxes_before: dict[int, Any]) -> None:
     """A patch of a larger thing seen through a gap takes that thing's object: a cluster lying
     mostly (``ABSORB_SHARE``) inside the box of a matched cluster with at least ``ENCLOSING_AREA``
     times its pixels, at its depth (``ENCLOSED_DEPTH_M``), gets that cluster's object (of several,
     the largest's). Left to its best match, a patch of wall between someone's legs takes the
-    person's track when their legs vanish behind a passer, and the person, coming out, a new one."""
+    person's track when their legs vanish behind a passer, and the person, coming out, a new one.
+
+    A cluster matched to another object keeps it when less than ``ABSORB_SHARE`` of it lies inside
+    the larger one's object's box of the frame before (``boxes_before``): the larger cluster grew over
+    it, having merged with what it belongs to (someone's upper body run together with the cabinet
+    their legs stand beside)."""
     if len(observations) < 2:
         return
     areas = np.array([o.area for o in observations], dtype=np.float64)
@@ -1340,8 +1350,13 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
     # the larger first: a host's own object is settled before its pieces take it
     for j in pieces[np.argsort(-areas[pieces], kind="stable")].tolist():
         object_id = _largest_host_object(hosts[j], result, areas)
-        if object_id is not None:
-            result[j] = object_id
+        if object_id is None or object_id == result[j]:
+            continue
+        box, before = observations[j].bbox, boxes_before.get(object_id)
+        if result[j] is not None and before is not None \
+                and _common_area(box, before) < ABSORB_SHARE * max(_box_area(box), 1.0):
+            continue
+        result[j] = object_id
 
 
 def _behind_share(observations: Sequence[Observation], result: list[int | None]) -> None:
