@@ -1434,6 +1434,37 @@ def test_legs_beside_a_cabinet_their_upper_body_merged_with_keep_their_track(mon
     assert merged == [cabinet_id, cabinet_id]
 
 
+def test_someone_coming_out_in_two_halves_after_being_hidden_is_known_again(monkeypatch):
+    """Someone's legs are tracked; they vanish behind another person, and their upper body comes out
+    first, on a new object (too far from the legs' last view to match it). In the next frame the
+    legs come back under it, overlapping it by more than half their height: the new half joins the
+    legs' object (``chase`` seed 59, frames 1506–1507). It stays apart when it had been in view for
+    longer than ``ALIGNED_NEW_S``, and with the rule off."""
+    legs, upper = (153, 300, 209, 420), (150, 160, 212, 370)  # centres 0.87 m apart: no re-identification
+
+    def run(upper_alone: int) -> tuple[int, list[int]]:
+        tracker = Tracker()
+        t = T0
+        for _ in range(20):
+            legs_id = tracker.update([obs(legs, 4.77)], t).ids[0]
+            t += FRAME
+        for _ in range(2):
+            tracker.update([], t)
+            t += FRAME
+        for _ in range(upper_alone):
+            new_id = tracker.update([obs(upper, 4.87)], t).ids[0]
+            assert new_id != legs_id
+            t += FRAME
+        return legs_id, tracker.update([obs(upper, 4.87), obs(legs, 4.77)], t).ids
+    legs_id, ids = run(upper_alone=1)
+    assert ids == [legs_id, legs_id]
+    legs_id, ids = run(upper_alone=5)
+    assert ids[1] == legs_id != ids[0]
+    monkeypatch.setattr(tracking, "ALIGNED_NEW_S", -1.0)
+    legs_id, ids = run(upper_alone=1)
+    assert ids[1] == legs_id != ids[0]
+
+
 def test_a_trailing_leg_behind_the_body_shares_its_track(monkeypatch):
     """A leg a stride sets behind the body, overlapping the body's lower part at about its depth,
     shares the body's track; so does a body coming up above legs that kept the track. A piece

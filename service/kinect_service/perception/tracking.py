@@ -157,6 +157,11 @@ BEHIND_AREA = 5.0
 #: box of the frame before, the two on either side of a passer since (:func:`_split`), is a piece of
 #: the older one: the side of a person a passer in front of them let come out
 SPLIT_BORN_INSIDE = 0.8
+#: an object first seen at most ALIGNED_NEW_S ago, in a frame without a view of an older one, and
+#: stacked on it at one depth sharing ALIGNED_ACROSS of the narrower one's width (however much the
+#: two overlap up and down), is a piece of it: someone half hidden coming out in two pieces
+ALIGNED_ACROSS = 0.9
+ALIGNED_NEW_S = 0.1
 
 
 class SelectionError(LookupError):
@@ -1038,12 +1043,16 @@ class Tracker:
         of its own since; left alone, the person's id would change whenever the other piece becomes
         the larger.) Pieces a nearer cluster bridges (:func:`_bridged`) join the same way once the
         older is established, and so do the two sides of a passer (:func:`_split`) when the younger
-        was first seen inside the older one's box of the frame before (``SPLIT_BORN_INSIDE``)."""
+        was first seen inside the older one's box of the frame before (``SPLIT_BORN_INSIDE``). Pieces
+        stacked however much they overlap (``ALIGNED_ACROSS``) join when the younger has just come
+        into view while the older was out of it (``ALIGNED_NEW_S``): the two halves of someone coming
+        out from behind another person, the older track on one of them."""
         overlap = self.params.reidentify_overlap_s * TICKS_PER_S
         touching = _touching(observations)
         bridged = _bridged(observations)
         split = _split(observations)
-        pieces = touching | bridged | split
+        aligned = _stacked(observations, ALIGNED_ACROSS, STACKED_M, math.inf)
+        pieces = touching | bridged | split | aligned
         established = self.params.reidentify_s * TICKS_PER_S
         boxes_before = self._boxes_before() if split.any() else {}
         for i, j in zip(*np.nonzero(np.triu(pieces, 1))):  # (the matrices are symmetric)
@@ -1051,9 +1060,13 @@ class Tracker:
             if a is None or b is None or a is b or a.beside.get(b.id, 0) > overlap:
                 continue
             old, young = (a, b) if a.first_seen <= b.first_seen else (b, a)
-            if not touching[i, j] and now - old.first_seen < established:
+            if not (touching[i, j] or bridged[i, j] or split[i, j]):  # only aligned
+                if now - young.first_seen > ALIGNED_NEW_S * TICKS_PER_S \
+                        or any(view.timestamp == young.first_seen for view in old.appearances):
+                    continue  # the younger is no new half, or the older was in view when it appeared
+            elif not touching[i, j] and now - old.first_seen < established:
                 continue  # bridged pieces of a thing just come into view: the whole may be an older track's
-            if not (touching[i, j] or bridged[i, j]) and not _born_inside(young, boxes_before.get(old.id), now - established):
+            elif not (touching[i, j] or bridged[i, j]) and not _born_inside(young, boxes_before.get(old.id), now - established):
                 continue  # the two sides of a passer: a new piece must have come out of the older one's box
             self._fold(young, old)
             self.joined += 1
