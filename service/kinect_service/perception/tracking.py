@@ -676,14 +676,13 @@ class Tracker:
         for j, obs in enumerate(observations):
             if result[j] is not None:
                 continue
-            own = max(_box_area(obs.bbox), 1.0)
             # each object's box in the previous frame, around its clusters at this one's depth
             boxes: dict[int, list[float]] = {}
             for box, z, object_id in self._pieces:
                 if object_id in self._objects and abs(z - obs.centroid_m[2]) <= STACKED_M:
                     b = boxes.setdefault(object_id, list(box))
                     b[:] = [min(b[0], box[0]), min(b[1], box[1]), max(b[2], box[2]), max(b[3], box[3])]
-            fits = [(_common_area(obs.bbox, box) / own, object_id) for object_id, box in boxes.items()]
+            fits = [(_share_inside(obs.bbox, box), object_id) for object_id, box in boxes.items()]
             # not beside the object's clusters of this frame (two people who stood as one and part)
             fits = [f for f in fits if f[0] >= ABSORB_SHARE
                     and all(stacked[j, k] for k, owner in enumerate(result) if owner == f[1])]
@@ -1017,7 +1016,7 @@ class Tracker:
                 if o.id not in self._objects:
                     continue
                 last = o.appearances[-1]
-                if _common_area(obs.bbox, last.bbox) >= ABSORB_SHARE * max(_box_area(last.bbox), 1) \
+                if _share_inside(last.bbox, obs.bbox) >= ABSORB_SHARE \
                         and abs(last.centroid[2] - obs.centroid_m[2]) <= STACKED_M \
                         and own.beside.get(o.id, 0) <= overlap and not (o.apart and own.id == self.target):
                     pieces.append(o)
@@ -1226,8 +1225,7 @@ def _born_inside(young: _Object, box: Any, since: int) -> bool:
     its first box inside ``box`` (None: no box)."""
     if box is None or young.first_seen < since:
         return False
-    born = young.appearances[0].bbox
-    return _common_area(born, box) >= SPLIT_BORN_INSIDE * _box_area(born)
+    return _share_inside(young.appearances[0].bbox, box) >= SPLIT_BORN_INSIDE
 
 
 def _stacked(observations: Sequence[Observation], across_share: float = 0.5, depth_m: float = STACKED_M,
@@ -1365,9 +1363,8 @@ def _enclosed_share(observations: Sequence[Observation], result: list[int | None
         object_id = _largest_host_object(hosts[j], result, areas)
         if object_id is None or object_id == result[j]:
             continue
-        box, before = observations[j].bbox, boxes_before.get(object_id)
-        if result[j] is not None and before is not None \
-                and _common_area(box, before) < ABSORB_SHARE * max(_box_area(box), 1.0):
+        before = boxes_before.get(object_id)
+        if result[j] is not None and before is not None and _share_inside(observations[j].bbox, before) < ABSORB_SHARE:
             continue
         result[j] = object_id
 
@@ -1446,6 +1443,11 @@ def _largest(observations: Sequence[Observation], ids: Sequence[int | None]) -> 
 def _common_area(a: Any, b: Any) -> float:
     """The area two boxes (x0, y0, x1, y1) have in common, pixels."""
     return max(min(a[2], b[2]) - max(a[0], b[0]), 0) * max(min(a[3], b[3]) - max(a[1], b[1]), 0)
+
+
+def _share_inside(a: Any, b: Any) -> float:
+    """The share of box ``a``'s area that lies inside box ``b``."""
+    return _common_area(a, b) / max(_box_area(a), 1)
 
 
 def _box_area(b: Any) -> float:
